@@ -23,15 +23,15 @@ from typing import Any
 
 import numpy as np
 
-from bench.timing import machine
-from common.domain import IDX_H, IDX_MACH
-from orchestrator.config import StudyConfig, parse_config
-from orchestrator.core.metrics import resample_held
-from orchestrator.evaluator import LocalEvaluator
-from orchestrator.reference import compute_reference
-from orchestrator.store import TrajectoryArrays
-from orchestrator.study import Study
-from worker.models.representative import evaluate_point
+from altraj.bench.timing import machine
+from altraj.common.domain import IDX_H, IDX_MACH
+from altraj.orchestrator.config import StudyConfig, parse_config
+from altraj.orchestrator.core.metrics import resample_held
+from altraj.orchestrator.evaluator import LocalEvaluator
+from altraj.orchestrator.reference import compute_reference
+from altraj.orchestrator.store import TrajectoryArrays
+from altraj.orchestrator.study import Study
+from altraj.worker.models.representative import evaluate_point
 
 SCENARIOS: dict[str, dict[str, Any]] = {
     "default": {},

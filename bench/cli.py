@@ -4,18 +4,21 @@ from __future__ import annotations
 
 import argparse
 
-from orchestrator.cli import add_subcommands
+from altraj.orchestrator.cli import add_subcommands
 
 BENCHMARKS: dict[str, tuple[str, str]] = {
-    "model": ("bench.model", "microseconds per exact call and per trimmed RHS evaluation"),
-    "tolerance": ("bench.tolerance", "convergence of the direct reference with rtol/atol"),
-    "decision": ("bench.decision", "refit + surrogate trajectory + selection vs DoE size"),
-    "robustness": ("bench.robustness", "the paper's Sec. 4.4: strategies x initial DoEs"),
-    "dispatch": ("bench.dispatch", "per-job overhead of the Zenoh protocol"),
-    "speedup": ("bench.speedup", "wall time with a 1 s exact model and 1-8 workers"),
-    "faults": ("bench.faults", "soak: repeated SIGKILLs of workers and the orchestrator"),
-    "calibration": ("bench.calibration", "trajectory band: coverage, band vs stagnation stop"),
-    "load": ("bench.load", "64 workers x 10,000 short jobs on loopback"),
+    "model": ("altraj.bench.model", "microseconds per exact call and per trimmed RHS evaluation"),
+    "tolerance": ("altraj.bench.tolerance", "convergence of the direct reference with rtol/atol"),
+    "decision": ("altraj.bench.decision", "refit + surrogate trajectory + selection vs DoE size"),
+    "robustness": ("altraj.bench.robustness", "the paper's Sec. 4.4: strategies x initial DoEs"),
+    "dispatch": ("altraj.bench.dispatch", "per-job overhead of the Zenoh protocol"),
+    "speedup": ("altraj.bench.speedup", "wall time with a 1 s exact model and 1-8 workers"),
+    "faults": ("altraj.bench.faults", "soak: repeated SIGKILLs of workers and the orchestrator"),
+    "calibration": (
+        "altraj.bench.calibration",
+        "trajectory band: coverage, band vs stagnation stop",
+    ),
+    "load": ("altraj.bench.load", "64 workers x 10,000 short jobs on loopback"),
 }
 
 

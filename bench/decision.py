@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.timing import (
+from altraj.bench.timing import (
     format_table,
     machine,
     machine_line,
@@ -36,10 +36,10 @@ from bench.timing import (
     result_and_median_s,
     timed,
 )
-from orchestrator.config import StudyConfig, load_config, parse_config
+from altraj.orchestrator.config import StudyConfig, load_config, parse_config
 
 if TYPE_CHECKING:
-    from orchestrator.core.gp import GPBank
+    from altraj.orchestrator.core.gp import GPBank
 
 BATCH = 4
 """Points added between the cold fit and the timed warm refit (the loop's 1-4)."""
@@ -76,9 +76,9 @@ class Doe:
 
 def _study_doe(config: StudyConfig, n: int, seed: int) -> tuple[NDArray, NDArray, str]:
     """The successful (z, y) of a gp study with the budget rule to n calls, and its stop."""
-    from orchestrator.evaluator import LocalEvaluator
-    from orchestrator.study import Study
-    from worker.models.representative import evaluate_point
+    from altraj.orchestrator.evaluator import LocalEvaluator
+    from altraj.orchestrator.study import Study
+    from altraj.worker.models.representative import evaluate_point
 
     data = config.model_dump(mode="json")
     data["infill"].update(strategy="gp", seed=seed)
@@ -91,8 +91,8 @@ def _study_doe(config: StudyConfig, n: int, seed: int) -> tuple[NDArray, NDArray
 
 def _near_reference(config: StudyConfig, k: int, seed: int) -> tuple[NDArray, NDArray]:
     """k exact evaluations at random points near the reference trajectory."""
-    from orchestrator.reference import compute_reference
-    from worker.models.representative import evaluate_point
+    from altraj.orchestrator.reference import compute_reference
+    from altraj.worker.models.representative import evaluate_point
 
     ref = compute_reference(config).trajectory
     domain = config.domain.to_domain()
@@ -147,7 +147,7 @@ class DecisionTiming:
 
 def _cold_bank(config: StudyConfig, doe: Doe, seed: int) -> tuple[GPBank, float]:
     """A GP bank fitted cold on all but the last BATCH points, and that fit's time [s]."""
-    from orchestrator.core.gp import GPBank
+    from altraj.orchestrator.core.gp import GPBank
 
     bank = GPBank(config.domain.to_domain(), config.surrogate, seed=seed)
     _, wall = timed(lambda: bank.fit(doe.z[:-BATCH], doe.y[:-BATCH], warm_start=False))
@@ -164,8 +164,8 @@ def time_parts(
     config: StudyConfig, doe: Doe, cold: GPBank, cold_s: float, repeats: int
 ) -> DecisionTiming:
     """Time refit (from the cold bank), trajectory, variance and selection on ``doe``."""
-    from orchestrator.core.infill import DEDUP_TOL, select_gp
-    from orchestrator.core.trajectory import integrate_trajectory
+    from altraj.orchestrator.core.infill import DEDUP_TOL, select_gp
+    from altraj.orchestrator.core.trajectory import integrate_trajectory
 
     banks = []
 

@@ -3,10 +3,10 @@
 Part 1, no-op jobs (an adapter answering a constant y at once) with ``--workers``
 worker processes, three ways in the same run:
 
-* ``full``: the altraj protocol (:class:`~orchestrator.dispatcher.Dispatcher` in an
-  embedded router, ``altraj worker --adapter bench.dispatch:make`` processes):
+* ``full``: the altraj protocol (:class:`~altraj.orchestrator.dispatcher.Dispatcher` in an
+  embedded router, ``altraj worker --adapter altraj.bench.dispatch:make`` processes):
   validated messages, leases, acks after ``record``, progress events;
-* ``raw``: a raw Zenoh get-queue (:mod:`bench.zenoh_raw`), the floor;
+* ``raw``: a raw Zenoh get-queue (:mod:`altraj.bench.zenoh_raw`), the floor;
 * ``pool``: ``concurrent.futures.ProcessPoolExecutor`` with the same function.
 
 The three run in one child process, in ``--repeats`` interleaved rounds (one
@@ -22,7 +22,7 @@ Part 2, ``--sleep-workers 16,32``: the full protocol with that many workers on
 time (jobs x sleep / workers) / measured wall time. Worker sessions run
 ``--threads`` to a process (one Zenoh session and one liveliness token each).
 
-Every Zenoh measurement runs in a child process (``python -m bench.dispatch
+Every Zenoh measurement runs in a child process (``python -m altraj.bench.dispatch
 --phase ...``) that starts its workers before it opens its session (never fork
 after ``zenoh.open``); all traffic stays on 127.0.0.1.
 """
@@ -48,13 +48,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.timing import machine
-from bench.zenoh_raw import NOOP_Y, noop
-from common.errors import UserError
-from common.processes import python_command, spawn, stop_processes
+from altraj.bench.timing import machine
+from altraj.bench.zenoh_raw import NOOP_Y, noop
+from altraj.common.errors import UserError
+from altraj.common.processes import python_command, spawn, stop_processes
 
 STUDY = "bench-dispatch"
-ADAPTER = "bench.dispatch:make"
+ADAPTER = "altraj.bench.dispatch:make"
 WARMUP_PER_WORKER = 5
 START_TIMEOUT_S = 120.0
 BATCH_TIMEOUT_S = 300.0
@@ -64,7 +64,7 @@ BATCH_TIMEOUT_S = 300.0
 
 
 class NoopAdapter:
-    """Returns :data:`bench.zenoh_raw.NOOP_Y`, after sleeping ``cost_s`` if it is > 0."""
+    """Returns :data:`altraj.bench.zenoh_raw.NOOP_Y`, after sleeping ``cost_s`` if it is > 0."""
 
     name = "bench-noop"
 
@@ -82,7 +82,7 @@ class NoopAdapter:
 
 
 def make(options: dict[str, Any]) -> NoopAdapter:
-    """Worker factory (``--adapter bench.dispatch:make [--cost S]``)."""
+    """Worker factory (``--adapter altraj.bench.dispatch:make [--cost S]``)."""
     return NoopAdapter(float(options.get("cost_s", 0.0)))
 
 
@@ -173,7 +173,7 @@ def _child_phase(
     """Run one Zenoh measurement in a child process; returns its JSON row."""
     cmd = python_command(
         "-m",
-        "bench.dispatch",
+        "altraj.bench.dispatch",
         "--phase",
         phase,
         "--workers",
@@ -231,8 +231,8 @@ def _print_table(out: dict[str, Any]) -> None:
 def _router(commands: Callable[[str], list[list[str]]]) -> Iterator[Any]:
     """Start the processes ``commands(endpoint)``, then open an embedded router on
     ``endpoint`` (a free 127.0.0.1 port); on exit stop the processes, close the session."""
-    from common.session import open_session, router_transport
-    from orchestrator.commands.run import free_port
+    from altraj.common.session import open_session, router_transport
+    from altraj.orchestrator.commands.run import free_port
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     procs = spawn(commands(endpoint))  # before the session: never fork after zenoh.open
@@ -250,7 +250,7 @@ def _router(commands: Callable[[str], list[list[str]]]) -> Iterator[Any]:
 def _serving(session: Any, workers: int) -> Iterator[tuple[Any, _Recorder]]:
     """A dispatcher of the bench study on ``session``, once ``workers`` workers are live
     and warmed up; it yields (dispatcher, recorder)."""
-    from orchestrator.dispatcher import Dispatcher, DispatcherConfig
+    from altraj.orchestrator.dispatcher import Dispatcher, DispatcherConfig
 
     recorder = _Recorder()
     config = DispatcherConfig(lease_s=60.0)
@@ -285,12 +285,12 @@ def _phase_full(workers: int, jobs: int, cost: float, threads: int, repeats: int
 def _phase_noop(workers: int, jobs: int, repeats: int) -> dict[str, Any]:
     """Pool, raw queue and full protocol on no-op jobs, in interleaved rounds (each
     round times one batch of each), so that all three see the same machine load."""
-    from bench.zenoh_raw import RawQueue
+    from altraj.bench.zenoh_raw import RawQueue
 
     key = "altraj-bench/raw/jobs"
 
     def commands(endpoint: str) -> list[list[str]]:
-        raw = python_command("-m", "bench.zenoh_raw", "--connect", endpoint, "--key", key)
+        raw = python_command("-m", "altraj.bench.zenoh_raw", "--connect", endpoint, "--key", key)
         return [raw] * workers + _full_worker_commands(workers, endpoint, cost=0.0, threads=1)
 
     points = [(float(i), 0.0, 0.0, 0.0, 0.0, 0.0) for i in range(jobs)]
@@ -331,14 +331,14 @@ def _full_worker_commands(
 ) -> list[list[str]]:
     """``altraj worker`` processes (threads == 1) or host processes of ``threads`` workers."""
     if threads == 1:
-        base = ["-m", "worker.service", "--study", STUDY, "--connect", endpoint]
+        base = ["-m", "altraj.worker.service", "--study", STUDY, "--connect", endpoint]
         base += ["--adapter", ADAPTER, "--cost", repr(cost)]
         return [python_command(*base, "--id", f"w{i}") for i in range(workers)]
     hosts = math.ceil(workers / threads)
     return [
         python_command(
             "-m",
-            "bench.dispatch",
+            "altraj.bench.dispatch",
             "--phase",
             "host",
             "--connect",
@@ -404,8 +404,8 @@ def _wait_until(predicate: Any, what: str, timeout_s: float = START_TIMEOUT_S) -
 
 def _phase_host(endpoint: str, count: int, cost: float, prefix: str, max_s: float) -> int:
     """``count`` altraj workers as threads of this process, one session each, until SIGTERM."""
-    from common.session import client_transport, open_session
-    from worker.service import WORKER_LEASE_MS, Worker, WorkerOptions
+    from altraj.common.session import client_transport, open_session
+    from altraj.worker.service import WORKER_LEASE_MS, Worker, WorkerOptions
 
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -432,8 +432,8 @@ def _phase_host(endpoint: str, count: int, cost: float, prefix: str, max_s: floa
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m bench.dispatch --phase full|raw|host ...``: one measurement (JSON line)."""
-    parser = argparse.ArgumentParser(prog="bench.dispatch")
+    """``python -m altraj.bench.dispatch --phase full|raw|host ...``: one JSON line."""
+    parser = argparse.ArgumentParser(prog="altraj.bench.dispatch")
     add_arguments(parser)
     _add_phase_arguments(parser)
     args = parser.parse_args(argv)

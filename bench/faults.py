@@ -10,7 +10,7 @@ study completes before that, another one starts (a new *round*). Then the last
 study is left to complete and every store is audited (:func:`audit`): jobs lost,
 duplicate rows, evaluations recomputed after they were durable.
 
-The workers run :class:`AuditedAdapter` (``--adapter bench.faults:make_adapter``):
+The workers run :class:`AuditedAdapter` (``--adapter altraj.bench.faults:make_adapter``):
 the representative model plus an evaluation log, one JSON line when an evaluation
 starts (with whether its job was already durable in the study's journal at that
 moment) and one when it ends (with its y). The fault tests (``tests/faults``)
@@ -34,14 +34,14 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from common.processes import python_command, stop_processes
-from orchestrator.journal import read_journal
+from altraj.common.processes import python_command, stop_processes
+from altraj.orchestrator.journal import read_journal
 
 if TYPE_CHECKING:  # the heavy imports wait until they are needed (`altraj --help` stays fast)
     import numpy as np
     from numpy.typing import NDArray
 
-    from worker.adapters.representative import RepresentativeAdapter
+    from altraj.worker.adapters.representative import RepresentativeAdapter
 
 RACE_S = 0.5  # a job leased just before a pre-restart result finished it starts within this
 ORCHESTRATOR_START_S = 60.0  # how long a (re)started orchestrator gets to create its store
@@ -71,8 +71,8 @@ def write_study_config(
 
 
 def journal_of(store: Path) -> Path:
-    """The journal next to a study store (``orchestrator.store.journal_path``)."""
-    from orchestrator.store import journal_path
+    """The journal next to a study store (``altraj.orchestrator.store.journal_path``)."""
+    from altraj.orchestrator.store import journal_path
 
     return journal_path(store)
 
@@ -99,7 +99,7 @@ def orchestrator_command(
     connect: Sequence[str] = (),
 ) -> list[str]:
     """``altraj orchestrator`` serving ``study`` from ``out`` on ``listen`` (JSON summary)."""
-    cmd = python_command("-m", "orchestrator.cli", "orchestrator", "--study", study)
+    cmd = python_command("-m", "altraj.orchestrator.cli", "orchestrator", "--study", study)
     cmd += ["--out", str(out), "--listen", listen, "--json"]
     if config is not None and not resume:
         cmd += ["--config", str(config)]
@@ -116,9 +116,15 @@ def worker_command(
     study: str, connect: str, worker_id: str, adapter_config: Path, cost_s: float
 ) -> list[str]:
     """``altraj worker`` running :class:`AuditedAdapter` at ``cost_s`` seconds per call."""
-    cmd = python_command("-m", "orchestrator.cli", "worker", "--study", study)
+    cmd = python_command("-m", "altraj.orchestrator.cli", "worker", "--study", study)
     cmd += ["--connect", connect, "--id", worker_id, "--cost", repr(cost_s)]
-    return [*cmd, "--adapter", "bench.faults:make_adapter", "--adapter-config", str(adapter_config)]
+    return [
+        *cmd,
+        "--adapter",
+        "altraj.bench.faults:make_adapter",
+        "--adapter-config",
+        str(adapter_config),
+    ]
 
 
 # -- the audited adapter (runs in the workers) -------------------------------------------
@@ -137,7 +143,7 @@ class AuditedAdapter:
     name = "fault-audit"
 
     def __init__(self, log: Path, journal: Path, cost_s: float = 0.0) -> None:
-        from worker.adapters.representative import RepresentativeAdapter
+        from altraj.worker.adapters.representative import RepresentativeAdapter
 
         self.inner: RepresentativeAdapter = RepresentativeAdapter(cost_s=cost_s)
         self.journal = journal
@@ -168,7 +174,7 @@ class AuditedAdapter:
 
 
 def make_adapter(options: dict[str, Any]) -> AuditedAdapter:
-    """Factory for ``--adapter bench.faults:make_adapter``: options ``log`` (evaluation
+    """Factory for ``--adapter altraj.bench.faults:make_adapter``: options ``log`` (evaluation
     log), ``journal`` (the study's journal) and ``cost_s`` (from ``--cost``)."""
     return AuditedAdapter(
         Path(options["log"]), Path(options["journal"]), float(options.get("cost_s", 0.0))
@@ -299,7 +305,7 @@ def audit(
     workers' evaluation log and a :class:`JournalWatcher`'s ``times``; see :class:`Audit`."""
     import numpy as np
 
-    from orchestrator.store import load_study, read_snapshot
+    from altraj.orchestrator.store import load_study, read_snapshot
 
     record = load_study(store)
     snapshot = read_snapshot(store)
@@ -419,7 +425,7 @@ class Soak:
         adapter = write_adapter_config(
             self.workdir / f"{name}-adapter.toml", evaluations_log=log, store=out
         )
-        from orchestrator.commands.run import free_port
+        from altraj.orchestrator.commands.run import free_port
 
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         orch = self._spawn(orchestrator_command(name, out, endpoint, config=config), name)
@@ -555,7 +561,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the soak; prints the counts; exit status 1 if any invariant broke."""
-    from bench.timing import machine
+    from altraj.bench.timing import machine
 
     if args.kills < 0 or args.workers < 1 or not 0 <= args.orchestrator_share <= 1:
         raise SystemExit("--kills >= 0, --workers >= 1, --orchestrator-share in [0, 1]")

@@ -1,7 +1,7 @@
 """``altraj bench load``: many workers x many short no-op jobs through the real Zenoh path.
 
 The orchestrator side is the production code (embedded router, :class:`Dispatcher`,
-:class:`ZenohEvaluator`); each worker is a production :class:`worker.service.Worker`
+:class:`ZenohEvaluator`); each worker is a production :class:`altraj.worker.service.Worker`
 loop with its own Zenoh client session, liveliness token and worker id, and a
 no-op adapter returning y = z[:4] (so every value is checked). Everything is on
 127.0.0.1.
@@ -34,12 +34,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.timing import machine
-from common.session import client_transport, open_session, router_transport
-from orchestrator.dispatcher import Dispatcher, DispatcherConfig
-from orchestrator.evaluator import EvaluationResult
-from orchestrator.zenoh_evaluator import ZenohEvaluator
-from worker.service import WORKER_LEASE_MS, Worker, WorkerOptions
+from altraj.bench.timing import machine
+from altraj.common.session import client_transport, open_session, router_transport
+from altraj.orchestrator.dispatcher import Dispatcher, DispatcherConfig
+from altraj.orchestrator.evaluator import EvaluationResult
+from altraj.orchestrator.zenoh_evaluator import ZenohEvaluator
+from altraj.worker.service import WORKER_LEASE_MS, Worker, WorkerOptions
 
 STUDY = "load"
 LIVE_TIMEOUT_S = 120.0

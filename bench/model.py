@@ -3,11 +3,11 @@ atmosphere call and one GP row cost, and what the direct reference costs.
 
 Every per-call figure is the median over ``--repeats`` sweeps of the mean time per
 call along the reference trajectory (its accepted steps): the exact model
-(``worker.models.representative.evaluate_point``) at the reference's z, the trimmed
+(``altraj.worker.models.representative.evaluate_point``) at the reference's z, the trimmed
 right-hand side (``TrimmedDynamics.rhs`` with the exact model, the trim warm-started
 from the previous step as in the integration) at its states, the scalar US 1976
 atmosphere at its altitudes, and the GP bank fitted on the n = 250 realistic DoE
-of :mod:`bench.decision` (all four means of one row, the Cm-only trim path, and the
+of :mod:`altraj.bench.decision` (all four means of one row, the Cm-only trim path, and the
 trimmed RHS on the surrogate).
 """
 
@@ -22,18 +22,18 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from bench.timing import (
+from altraj.bench.timing import (
     format_table,
     machine,
     machine_line,
     median_us_per_item,
     progress,
 )
-from orchestrator.config import StudyConfig, load_config
+from altraj.orchestrator.config import StudyConfig, load_config
 
 if TYPE_CHECKING:
-    from orchestrator.core.aero import AeroProvider
-    from orchestrator.store import TrajectoryArrays
+    from altraj.orchestrator.core.aero import AeroProvider
+    from altraj.orchestrator.store import TrajectoryArrays
 
 GP_SIZE = 250
 
@@ -71,7 +71,7 @@ class ReferenceCost:
 
 def reference_cost(config: StudyConfig, repeats: int) -> tuple[ReferenceCost, TrajectoryArrays]:
     """Integrate the reference ``repeats`` times; its counts, median wall and trajectory."""
-    from orchestrator.reference import compute_reference
+    from altraj.orchestrator.reference import compute_reference
 
     runs = [compute_reference(config) for _ in range(max(repeats, 1))]
     run = runs[0]
@@ -95,8 +95,8 @@ def rhs_timing(
 ) -> Timing:
     """µs per trimmed RHS evaluation on ``provider`` along the reference's states, with
     the provider calls (rows, trim iterations included) each evaluation makes."""
-    from orchestrator.core.aero import CountingProvider
-    from orchestrator.core.dynamics import TrimmedDynamics
+    from altraj.orchestrator.core.aero import CountingProvider
+    from altraj.orchestrator.core.dynamics import TrimmedDynamics
 
     counting = CountingProvider(provider)
     dynamics = TrimmedDynamics(config, counting)
@@ -110,8 +110,8 @@ def gp_timings(
     config: StudyConfig, reference: TrajectoryArrays, repeats: int, size: int = GP_SIZE
 ) -> list[Timing]:
     """Single-row GP paths at n = ``size``: four means, Cm only, and the surrogate RHS."""
-    from bench.decision import realistic_doe
-    from orchestrator.core.gp import GPBank
+    from altraj.bench.decision import realistic_doe
+    from altraj.orchestrator.core.gp import GPBank
 
     progress(f"fitting the GP bank on a realistic DoE of {size} points")
     doe = realistic_doe(config, size)
@@ -132,8 +132,8 @@ def measure(
     config: StudyConfig, repeats: int, gp_size: int = GP_SIZE
 ) -> tuple[ReferenceCost, list[Timing]]:
     """Every figure of this benchmark."""
-    from common.atmosphere import atmosphere
-    from worker.models.representative import RepresentativeModel, evaluate_point
+    from altraj.common.atmosphere import atmosphere
+    from altraj.worker.models.representative import RepresentativeModel, evaluate_point
 
     progress("integrating the reference")
     cost, reference = reference_cost(config, repeats)

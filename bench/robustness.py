@@ -35,9 +35,9 @@ from typing import Any
 
 import numpy as np
 
-from bench.timing import format_table, machine, machine_line, progress
-from orchestrator.config import StudyConfig, load_config, parse_config
-from orchestrator.store import TrajectoryArrays
+from altraj.bench.timing import format_table, machine, machine_line, progress
+from altraj.orchestrator.config import StudyConfig, load_config, parse_config
+from altraj.orchestrator.store import TrajectoryArrays
 
 CURVE_STRATEGIES = ("gp", "random", "none")
 STAGNATION = "gp-stagnation"
@@ -82,9 +82,9 @@ def task_config(base: StudyConfig, strategy: str, seed: int, rule: str, budget: 
 
 def _study_points(config: StudyConfig, reference: TrajectoryArrays) -> tuple[list[dict], Any]:
     """Run one in-process study; (its curve: calls and errors per iteration, the summary)."""
-    from orchestrator.evaluator import LocalEvaluator
-    from orchestrator.study import Study
-    from worker.models.representative import evaluate_point
+    from altraj.orchestrator.evaluator import LocalEvaluator
+    from altraj.orchestrator.study import Study
+    from altraj.worker.models.representative import evaluate_point
 
     study = Study(
         config,
@@ -275,9 +275,9 @@ def write_csv(path: Path, results: list[dict]) -> None:
 
 def write_plot(json_path: Path, png_path: Path) -> None:
     """The Fig. 13 analogue, drawn by the report package from the written JSON."""
-    from orchestrator.plots import save_figure
-    from orchestrator.report.data import load_robustness
-    from orchestrator.report.figures import robustness_figure
+    from altraj.orchestrator.plots import save_figure
+    from altraj.orchestrator.report.data import load_robustness
+    from altraj.orchestrator.report.figures import robustness_figure
 
     save_figure(robustness_figure(load_robustness(json_path)), png_path)
 
@@ -320,7 +320,7 @@ def stagnation_table(stag: dict[str, Any] | None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from orchestrator.reference import cached_reference
+    from altraj.orchestrator.reference import cached_reference
 
     checkpoints = parse_checkpoints(args.checkpoints)
     out = Path(args.out)

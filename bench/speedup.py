@@ -6,9 +6,9 @@ the active-learning study in ``sync`` and ``async`` mode with each of
 ``--workers`` worker processes, each run to the default stopping rule: wall
 time, exact calls, iterations, error vs the reference, speedup.
 
-Each run is a child process (``python -m bench.speedup --one ...``) set up like
+Each run is a child process (``python -m altraj.bench.speedup --one ...``) set up like
 ``altraj run``: its workers (``altraj worker --cost``) start first, then the
-orchestrator (:func:`orchestrator.service.serve_study`) opens an embedded router
+orchestrator (:func:`altraj.orchestrator.service.serve_study`) opens an embedded router
 on 127.0.0.1 and a free port (never fork after ``zenoh.open``). The wall time
 is counted from the moment every worker is connected to the study's end; the
 wait for the connections is reported apart.
@@ -25,9 +25,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bench.timing import machine
-from common.errors import UserError
-from common.processes import python_command
+from altraj.bench.timing import machine
+from altraj.common.errors import UserError
+from altraj.common.processes import python_command
 
 MODES = ("sync", "async")
 CONNECT_TIMEOUT_S = 120.0
@@ -52,7 +52,7 @@ def _parse_list(text: str, what: str) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     """Reference estimate, then every (workers, mode) run; print the table."""
-    from orchestrator.reference import compute_reference, save_reference
+    from altraj.orchestrator.reference import compute_reference, save_reference
 
     if not args.cost >= 0:
         raise UserError(f"--cost must be >= 0 seconds, got {args.cost}")
@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _config(path: str | None, mode: str | None, budget: int | None) -> Any:
     """The study config with optional mode and budget overrides."""
-    from orchestrator.config import load_config, parse_config
+    from altraj.orchestrator.config import load_config, parse_config
 
     data = load_config(path).model_dump(mode="json")
     if mode is not None:
@@ -127,7 +127,7 @@ def _async_gain(rows: list[dict[str, Any]]) -> dict[str, float]:
 
 
 def _child_run(args: argparse.Namespace, workers: int, mode: str, tmp: Path) -> dict[str, Any]:
-    cmd = python_command("-m", "bench.speedup", "--one", "--mode", mode, "--tmp", str(tmp))
+    cmd = python_command("-m", "altraj.bench.speedup", "--one", "--mode", mode, "--tmp", str(tmp))
     cmd += ["--workers", str(workers), "--cost", repr(args.cost)]
     cmd += ["--config", args.config] if args.config else []
     cmd += ["--budget", str(args.budget)] if args.budget is not None else []
@@ -162,12 +162,17 @@ def _print_table(out: dict[str, Any]) -> None:
 
 def _one_run(args: argparse.Namespace) -> dict[str, Any]:
     """One study on ``args.workers`` local workers; the summary as a JSON-able row."""
-    from common.session import router_transport
-    from orchestrator.commands.run import free_port, start_workers, stop_workers, watch_workers
-    from orchestrator.commands.study import progress_printer
-    from orchestrator.dispatcher import DispatcherConfig
-    from orchestrator.reference import load_reference
-    from orchestrator.service import open_store, serve_study
+    from altraj.common.session import router_transport
+    from altraj.orchestrator.commands.run import (
+        free_port,
+        start_workers,
+        stop_workers,
+        watch_workers,
+    )
+    from altraj.orchestrator.commands.study import progress_printer
+    from altraj.orchestrator.dispatcher import DispatcherConfig
+    from altraj.orchestrator.reference import load_reference
+    from altraj.orchestrator.service import open_store, serve_study
 
     n = int(args.workers)
     config = _config(args.config, args.mode, args.budget)
@@ -221,11 +226,11 @@ def _one_run(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m bench.speedup --one --mode M --workers N --tmp DIR``: one run (JSON line)."""
+    """``python -m altraj.bench.speedup --one --mode M --workers N --tmp DIR``: one JSON line."""
     import logging
     import os
 
-    parser = argparse.ArgumentParser(prog="bench.speedup")
+    parser = argparse.ArgumentParser(prog="altraj.bench.speedup")
     add_arguments(parser)
     parser.add_argument("--one", action="store_true", required=True)
     parser.add_argument("--mode", choices=MODES, required=True)

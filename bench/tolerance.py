@@ -14,8 +14,8 @@ import json
 
 import numpy as np
 
-from orchestrator.config import StudyConfig, parse_config
-from orchestrator.reference import compute_reference
+from altraj.orchestrator.config import StudyConfig, parse_config
+from altraj.orchestrator.reference import compute_reference
 
 CHANGE_LIMIT_PCT = 0.01
 

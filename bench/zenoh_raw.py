@@ -5,7 +5,7 @@ carries its previous result (plain JSON, no schema) and is answered, inside the
 queryable callback, with the next job; when the queue is empty the query is held
 and answered by :meth:`RawQueue.submit`. No leases, no acks, no progress.
 
-Run a raw worker with ``python -m bench.zenoh_raw --connect ENDPOINT --key KEY``;
+Run a raw worker with ``python -m altraj.bench.zenoh_raw --connect ENDPOINT --key KEY``;
 it exits when the queue answers ``stop`` (or after a minute without an answer).
 """
 
@@ -121,7 +121,7 @@ class RawQueue:
 
 def raw_worker(endpoint: str, key: str) -> int:
     """Pull, compute :func:`noop`, carry the result in the next pull; until ``stop``."""
-    from common.session import client_transport, open_session
+    from altraj.common.session import client_transport, open_session
 
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     session = open_session(client_transport((endpoint,)))
@@ -150,7 +150,7 @@ def _one_get(session: zenoh.Session, key: str, payload: bytes) -> dict | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m bench.zenoh_raw --connect ENDPOINT --key KEY``: one raw worker."""
+    """``python -m altraj.bench.zenoh_raw --connect ENDPOINT --key KEY``: one raw worker."""
     parser = argparse.ArgumentParser(description="a raw Zenoh queue worker (benchmark)")
     parser.add_argument("--connect", required=True)
     parser.add_argument("--key", required=True)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from common.errors import UserError
+from altraj.common.errors import UserError
 
 PREFIX = "altraj"
 NAME_PATTERN = r"[A-Za-z0-9_.:-]{1,128}"

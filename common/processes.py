@@ -17,7 +17,7 @@ def python_command(*args: str) -> list[str]:
 
 def altraj_command(*args: str) -> list[str]:
     """``altraj ARGS`` run by this interpreter (no reliance on PATH)."""
-    return python_command("-m", "orchestrator.cli", *args)
+    return python_command("-m", "altraj.orchestrator.cli", *args)
 
 
 def spawn(commands: list[list[str]]) -> list[subprocess.Popen[bytes]]:

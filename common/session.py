@@ -31,8 +31,8 @@ from typing import Any, Literal
 import zenoh
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from common.errors import UserError
-from common.keys import PREFIX, check_name
+from altraj.common.errors import UserError
+from altraj.common.keys import PREFIX, check_name
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")

@@ -1,2 +1,2 @@
-"""The altraj orchestrator: a pure science core (:mod:`orchestrator.core`) and the
+"""The altraj orchestrator: a pure science core (:mod:`altraj.orchestrator.core`) and the
 service shell around it (config, evaluators, study loop, store, command line)."""

@@ -2,7 +2,7 @@
 
 Each sub-command lives in its own module exposing ``add_arguments(parser)`` and
 ``run(args) -> int``; heavy imports (Zenoh, scikit-learn, h5py) happen inside
-``run`` so that ``altraj --help`` stays fast. A :class:`common.errors.UserError`
+``run`` so that ``altraj --help`` stays fast. A :class:`altraj.common.errors.UserError`
 is printed as one line and exits with status 2, never as a traceback.
 """
 
@@ -12,22 +12,25 @@ import argparse
 import sys
 from importlib import import_module
 
-from common.errors import UserError
+from altraj.common.errors import UserError
 
 # sub-command -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "run": (
-        "orchestrator.commands.run",
+        "altraj.orchestrator.commands.run",
         "local study: embedded router, orchestrator and N workers",
     ),
-    "orchestrator": ("orchestrator.commands.serve", "serve a study to a pool of Zenoh workers"),
-    "worker": ("worker.service", "evaluate jobs of a study through an adapter"),
-    "monitor": ("orchestrator.monitor", "watch a study's progress and status"),
-    "reference": ("orchestrator.commands.reference", "direct RK45 with the exact model"),
-    "study": ("orchestrator.commands.study", "one in-process active-learning study"),
-    "report": ("orchestrator.commands.report", "figures and a summary page of a study"),
-    "adapters": ("worker.adapters.listing", "list built-in and plugin adapters"),
-    "bench": ("bench.cli", "benchmarks (model, decision, robustness, dispatch, speedup)"),
+    "orchestrator": (
+        "altraj.orchestrator.commands.serve",
+        "serve a study to a pool of Zenoh workers",
+    ),
+    "worker": ("altraj.worker.service", "evaluate jobs of a study through an adapter"),
+    "monitor": ("altraj.orchestrator.monitor", "watch a study's progress and status"),
+    "reference": ("altraj.orchestrator.commands.reference", "direct RK45 with the exact model"),
+    "study": ("altraj.orchestrator.commands.study", "one in-process active-learning study"),
+    "report": ("altraj.orchestrator.commands.report", "figures and a summary page of a study"),
+    "adapters": ("altraj.worker.adapters.listing", "list built-in and plugin adapters"),
+    "bench": ("altraj.bench.cli", "benchmarks (model, decision, robustness, dispatch, speedup)"),
 }
 
 

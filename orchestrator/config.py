@@ -15,9 +15,9 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from common.domain import Domain
-from common.errors import UserError
-from worker.models.vehicle import VEHICLE
+from altraj.common.domain import Domain
+from altraj.common.errors import UserError
+from altraj.worker.models.vehicle import VEHICLE
 
 
 class ConfigError(UserError, ValueError):

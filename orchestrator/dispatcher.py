@@ -3,10 +3,10 @@
 Delivery is at-least-once execution, exactly-once recording (docs/protocol.md):
 
 * idle workers pull with a get on ``altraj/<study>/jobs``; a pull is answered with
-  a :class:`~common.messages.Job` (the worker now holds a lease on it) or held up
-  to ``hold_s`` and answered :class:`~common.messages.NoJob`;
+  a :class:`~altraj.common.messages.Job` (the worker now holds a lease on it) or held up
+  to ``hold_s`` and answered :class:`~altraj.common.messages.NoJob`;
 * results come back by a get on ``altraj/<study>/results``, answered with an
-  :class:`~common.messages.Ack` only after ``record(result)`` returned, i.e. once
+  :class:`~altraj.common.messages.Ack` only after ``record(result)`` returned, i.e. once
   the caller's store made it durable; the ack may carry the worker's next job;
 * a lease ends at the ack, when the worker's liveliness token disappears, when
   the worker asks for work again, or when the job's deadline passes; the job is
@@ -46,9 +46,9 @@ import numpy as np
 import zenoh
 from numpy.typing import NDArray
 
-from common.errors import UserError
-from common.keys import StudyKeys
-from common.messages import (
+from altraj.common.errors import UserError
+from altraj.common.keys import StudyKeys
+from altraj.common.messages import (
     MAX_MESSAGE_CHARS,
     Ack,
     AckStatus,
@@ -65,8 +65,8 @@ from common.messages import (
     WorkerStatus,
     decode,
 )
-from orchestrator.evaluator import EvaluationResult
-from worker.adapters.base import FailureClass
+from altraj.orchestrator.evaluator import EvaluationResult
+from altraj.worker.adapters.base import FailureClass
 
 log = logging.getLogger("altraj.dispatcher")
 

@@ -2,7 +2,7 @@
 
 The loop submits points and receives results as they complete, in any order.
 :class:`LocalEvaluator` runs them in-process (tests, benchmarks, the robustness
-study); ``orchestrator.zenoh_evaluator.ZenohEvaluator`` runs them on a worker pool.
+study); ``altraj.orchestrator.zenoh_evaluator.ZenohEvaluator`` runs them on a worker pool.
 Both satisfy the same protocol, so the loop is unchanged between them.
 """
 
@@ -17,7 +17,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from worker.adapters.base import AdapterFailure, FailureClass, checked_output
+from altraj.worker.adapters.base import AdapterFailure, FailureClass, checked_output
 
 
 @dataclass(frozen=True)

@@ -21,9 +21,9 @@ from typing import Any
 
 import zenoh
 
-from common.keys import StudyKeys
-from common.messages import MessageError, Progress, Status, decode
-from common.session import add_transport_arguments, open_session, transport_from_args
+from altraj.common.keys import StudyKeys
+from altraj.common.messages import MessageError, Progress, Status, decode
+from altraj.common.session import add_transport_arguments, open_session, transport_from_args
 
 STATUS_TIMEOUT_S = 2.0
 RATE_WINDOW_S = 300.0  # calls per minute over the last five minutes

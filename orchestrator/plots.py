@@ -1,7 +1,7 @@
 """Figures (matplotlib, optional extra ``plot``): the shared primitives and the two
 small plots of ``altraj reference --plot`` and ``altraj run``.
 
-The report figures (:mod:`orchestrator.report.figures`) are built from the same
+The report figures (:mod:`altraj.orchestrator.report.figures`) are built from the same
 primitives: :func:`pyplot`, :func:`save_figure`, :func:`figure_legend` and
 :func:`time_history_figure`.
 """
@@ -15,14 +15,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from common.domain import IDX_ALPHA, IDX_H, IDX_MACH
-from common.errors import UserError
+from altraj.common.domain import IDX_ALPHA, IDX_H, IDX_MACH
+from altraj.common.errors import UserError
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from orchestrator.store import TrajectoryArrays
+    from altraj.orchestrator.store import TrajectoryArrays
 
 DPI = 110
 REFERENCE_STYLE = {"color": "k", "lw": 2.2, "ls": "-"}

@@ -17,12 +17,12 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from common.errors import UserError
-from orchestrator.config import StudyConfig
-from orchestrator.core.aero import CountingProvider
-from orchestrator.core.trajectory import Trajectory, integrate_trajectory
-from orchestrator.store import TrajectoryArrays, read_trajectory, write_trajectory
-from worker.models.representative import RepresentativeModel
+from altraj.common.errors import UserError
+from altraj.orchestrator.config import StudyConfig
+from altraj.orchestrator.core.aero import CountingProvider
+from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
+from altraj.orchestrator.store import TrajectoryArrays, read_trajectory, write_trajectory
+from altraj.worker.models.representative import RepresentativeModel
 
 REFERENCE_FORMAT = "altraj-reference-1"
 SCENARIO_SECTIONS = ("vehicle", "initial", "control", "integrator", "domain")

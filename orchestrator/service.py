@@ -16,12 +16,12 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
-from common.session import TransportConfig, open_session
-from orchestrator.config import StudyConfig
-from orchestrator.dispatcher import Dispatcher, DispatcherConfig
-from orchestrator.store import StudyStore, TrajectoryArrays
-from orchestrator.study import Study, StudySummary, new_record
-from orchestrator.zenoh_evaluator import ZenohEvaluator
+from altraj.common.session import TransportConfig, open_session
+from altraj.orchestrator.config import StudyConfig
+from altraj.orchestrator.dispatcher import Dispatcher, DispatcherConfig
+from altraj.orchestrator.store import StudyStore, TrajectoryArrays
+from altraj.orchestrator.study import Study, StudySummary, new_record
+from altraj.orchestrator.zenoh_evaluator import ZenohEvaluator
 
 log = logging.getLogger("altraj.orchestrator")
 

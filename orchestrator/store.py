@@ -14,7 +14,7 @@ Layout (documented in docs/store.md)::
     /reference             t states z, attrs: rhs_evaluations, exact_calls, wall_s
 
 Durability: every finished evaluation is first appended to ``<file>.journal``
-(fsync'd, see :mod:`orchestrator.journal`); the HDF5 file is a snapshot rewritten
+(fsync'd, see :mod:`altraj.orchestrator.journal`); the HDF5 file is a snapshot rewritten
 atomically (temporary file, fsync, rename) after each iteration, so a kill at
 any moment leaves the previous snapshot readable and the journal holding every
 evaluation since. :func:`load_study` merges the two.
@@ -34,9 +34,9 @@ import h5py
 import numpy as np
 from numpy.typing import NDArray
 
-from common.domain import N_Y, N_Z
-from common.errors import UserError
-from orchestrator.journal import Journal, read_journal
+from altraj.common.domain import N_Y, N_Z
+from altraj.common.errors import UserError
+from altraj.orchestrator.journal import Journal, read_journal
 
 STORE_FORMAT = "altraj-study-1"
 _STR = h5py.string_dtype()

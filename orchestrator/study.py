@@ -2,9 +2,9 @@
 
 initial adapted-LHS DoE -> evaluate -> fit the GP bank -> surrogate trajectory ->
 infill -> evaluate -> ... -> stop (stagnation or budget). The loop is the thin
-shell around the pure core (:mod:`orchestrator.core`): it owns the order of the
+shell around the pure core (:mod:`altraj.orchestrator.core`): it owns the order of the
 steps, the store and the progress events, and talks to the exact code only
-through an :class:`orchestrator.evaluator.Evaluator`, so it runs unchanged on the
+through an :class:`altraj.orchestrator.evaluator.Evaluator`, so it runs unchanged on the
 in-process evaluator and on the Zenoh worker pool.
 
 Strategies: ``gp`` (the paper), ``random`` (the paper's "Random infill": as many
@@ -28,10 +28,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from common.domain import IDX_DELTA, IDX_H, IDX_MACH
-from common.errors import UserError
-from orchestrator.config import StudyConfig
-from orchestrator.core.band import (
+from altraj.common.domain import IDX_DELTA, IDX_H, IDX_MACH
+from altraj.common.errors import UserError
+from altraj.orchestrator.config import StudyConfig
+from altraj.orchestrator.core.band import (
     N_STORED,
     BandResult,
     band_from_trajectories,
@@ -39,14 +39,14 @@ from orchestrator.core.band import (
     band_stop_decision,
     sample_trajectories,
 )
-from orchestrator.core.doe import adapted_lhs
-from orchestrator.core.gp import GPBank
-from orchestrator.core.infill import DEDUP_TOL, select_batch, select_gp, select_random
-from orchestrator.core.metrics import mean_relative_error_pct, resample_held
-from orchestrator.core.stopping import StagnationMonitor, StopDecision
-from orchestrator.core.trajectory import Trajectory, integrate_trajectory
-from orchestrator.evaluator import EvaluationResult, Evaluator
-from orchestrator.store import (
+from altraj.orchestrator.core.doe import adapted_lhs
+from altraj.orchestrator.core.gp import GPBank
+from altraj.orchestrator.core.infill import DEDUP_TOL, select_batch, select_gp, select_random
+from altraj.orchestrator.core.metrics import mean_relative_error_pct, resample_held
+from altraj.orchestrator.core.stopping import StagnationMonitor, StopDecision
+from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
+from altraj.orchestrator.evaluator import EvaluationResult, Evaluator
+from altraj.orchestrator.store import (
     DoeRow,
     IterationRecord,
     StudyRecord,

@@ -1,7 +1,7 @@
-"""The :class:`~orchestrator.evaluator.Evaluator` protocol on top of the Zenoh dispatcher.
+"""The :class:`~altraj.orchestrator.evaluator.Evaluator` protocol on top of the Zenoh dispatcher.
 
 The study loop sees the same interface as with
-:class:`~orchestrator.evaluator.LocalEvaluator`; the points run on whatever
+:class:`~altraj.orchestrator.evaluator.LocalEvaluator`; the points run on whatever
 workers pull them. Durability is the dispatcher's ``record`` callback: a result
 returned by :meth:`ZenohEvaluator.results` has already been recorded.
 """
@@ -14,8 +14,8 @@ import time
 import numpy as np
 from numpy.typing import NDArray
 
-from orchestrator.dispatcher import Dispatcher
-from orchestrator.evaluator import EvaluationResult
+from altraj.orchestrator.dispatcher import Dispatcher
+from altraj.orchestrator.evaluator import EvaluationResult
 
 _POLL_S = 0.2  # how often an unbounded wait re-checks that something is pending
 

@@ -10,11 +10,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from worker.adapters.base import Adapter, AdapterFailure, FailureClass
-from worker.adapters.command import CommandAdapter
-from worker.adapters.options import AdapterConfigError
-from worker.adapters.process import group_alive
-from worker.adapters.registry import load_adapter
+from altraj.worker.adapters.base import Adapter, AdapterFailure, FailureClass
+from altraj.worker.adapters.command import CommandAdapter
+from altraj.worker.adapters.options import AdapterConfigError
+from altraj.worker.adapters.process import group_alive
+from altraj.worker.adapters.registry import load_adapter
 
 SOLVER = Path(__file__).parent / "fake_solvers" / "solver.py"
 Z = np.array([25_000.0, 6.5, 3.0, -2.0, 0.02, 80.0])

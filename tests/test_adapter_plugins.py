@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from worker.adapters import listing
-from worker.adapters.registry import (
+from altraj.worker.adapters import listing
+from altraj.worker.adapters.registry import (
     BUILTIN_ADAPTERS,
     ENTRY_POINT_GROUP,
     UnknownAdapterError,

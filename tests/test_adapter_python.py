@@ -10,13 +10,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from worker.adapters.base import Adapter, AdapterFailure, FailureClass
-from worker.adapters.options import AdapterConfigError
-from worker.adapters.registry import load_adapter
+from altraj.worker.adapters.base import Adapter, AdapterFailure, FailureClass
+from altraj.worker.adapters.options import AdapterConfigError
+from altraj.worker.adapters.registry import load_adapter
 
 MODELS = """
 import numpy as np
-from worker.adapters.base import AdapterFailure
+from altraj.worker.adapters.base import AdapterFailure
 
 CALLS = []
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from ambiance import Atmosphere
 
-from common.atmosphere import GAMMA, R_AIR, atmosphere, atmosphere_array
+from altraj.common.atmosphere import GAMMA, R_AIR, atmosphere, atmosphere_array
 
 ALTITUDES = np.linspace(0.0, 50_000.0, 501)
 

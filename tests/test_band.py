@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from common.domain import N_Z
-from orchestrator.config import ConfigError, StopConfig, parse_config
-from orchestrator.core.band import (
+from altraj.common.domain import N_Z
+from altraj.orchestrator.config import ConfigError, StopConfig, parse_config
+from altraj.orchestrator.core.band import (
     BAND_VARIABLES,
     DEFAULT_SAMPLES,
     N_STORED,
@@ -19,15 +19,15 @@ from orchestrator.core.band import (
     band_stop_decision,
     trajectory_band,
 )
-from orchestrator.core.doe import adapted_lhs
-from orchestrator.core.dynamics import R_EARTH_M
-from orchestrator.core.gp import GPBank
-from orchestrator.core.stopping import StagnationMonitor
-from orchestrator.core.trajectory import Trajectory, integrate_trajectory
-from orchestrator.evaluator import LocalEvaluator
-from orchestrator.store import StudyStore, load_study
-from orchestrator.study import Study, new_record
-from worker.models.representative import evaluate_point
+from altraj.orchestrator.core.doe import adapted_lhs
+from altraj.orchestrator.core.dynamics import R_EARTH_M
+from altraj.orchestrator.core.gp import GPBank
+from altraj.orchestrator.core.stopping import StagnationMonitor
+from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
+from altraj.orchestrator.evaluator import LocalEvaluator
+from altraj.orchestrator.store import StudyStore, load_study
+from altraj.orchestrator.study import Study, new_record
+from altraj.worker.models.representative import evaluate_point
 
 SHORT = {"integrator": {"t_final_s": 40.0}}
 

@@ -13,11 +13,11 @@ from pathlib import Path
 
 import pytest
 
-from bench.robustness import Task, on_checkpoints, run_task
-from orchestrator.cli import main
-from orchestrator.config import StudyConfig
-from orchestrator.reference import cached_reference
-from orchestrator.report.data import load_robustness
+from altraj.bench.robustness import Task, on_checkpoints, run_task
+from altraj.orchestrator.cli import main
+from altraj.orchestrator.config import StudyConfig
+from altraj.orchestrator.reference import cached_reference
+from altraj.orchestrator.report.data import load_robustness
 
 
 def _json_stdout(capsys: pytest.CaptureFixture[str], argv: list[str]) -> dict:

@@ -31,16 +31,16 @@ from typing import Any
 import numpy as np
 import pytest
 
-from orchestrator.config import load_config
-from orchestrator.store import DoeRow, load_study
-from worker.models import gasdynamics as gd
-from worker.models.representative import RepresentativeModel
-from worker.models.vehicle import VEHICLE
+from altraj.orchestrator.config import load_config
+from altraj.orchestrator.store import DoeRow, load_study
+from altraj.worker.models import gasdynamics as gd
+from altraj.worker.models.representative import RepresentativeModel
+from altraj.worker.models.vehicle import VEHICLE
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "openfoam"
 STUDY_CONFIG = EXAMPLE / "study.toml"
-ALTRAJ = [sys.executable, "-P", "-m", "orchestrator.cli"]  # the `altraj` command
+ALTRAJ = [sys.executable, "-P", "-m", "altraj.orchestrator.cli"]  # the `altraj` command
 TOLERANCE = 0.015  # relative, CFD ramp p2/p1 against theory (as in test_openfoam.py)
 STUDY_TIMEOUT_S = 400.0  # 14 calls of ~2-4 s, GP fits and dispatch: ~75 s measured
 FAILURE_CLASSES = {"transient", "permanent", "invalid_output"}

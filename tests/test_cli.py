@@ -8,8 +8,8 @@ import logging
 
 import pytest
 
-from common.logs import JsonLineFormatter, add_logging_arguments, configure_logging
-from orchestrator.cli import build_parser, main
+from altraj.common.logs import JsonLineFormatter, add_logging_arguments, configure_logging
+from altraj.orchestrator.cli import build_parser, main
 
 
 def test_every_command_has_help(capsys):
@@ -51,7 +51,7 @@ def test_an_existing_study_is_never_overwritten_without_force(tmp_path, capsys):
 
 
 def test_run_picks_a_fresh_default_store(tmp_path, monkeypatch):
-    from orchestrator.commands.study import fresh_default
+    from altraj.orchestrator.commands.study import fresh_default
 
     monkeypatch.chdir(tmp_path)
     assert fresh_default("altraj-run").name == "altraj-run.h5"

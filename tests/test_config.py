@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from orchestrator.config import ConfigError, StudyConfig, load_config, parse_config
+from altraj.orchestrator.config import ConfigError, StudyConfig, load_config, parse_config
 
 
 def test_defaults_are_the_example_ascent():

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.cli import COMMANDS, build_parser
+from altraj.orchestrator.cli import COMMANDS, build_parser
 
 ROOT = Path(__file__).resolve().parents[1]
 DEPLOY = ROOT / "deploy"
@@ -561,7 +561,7 @@ def test_make_certs_output(certs: Path) -> None:
 def test_certs_work_for_zenoh_mutual_tls(certs: Path) -> None:
     """The generated files in a real Zenoh mTLS handshake on 127.0.0.1: a client
     with a CA-signed certificate gets a reply; one without is refused."""
-    from common.session import TlsConfig, TransportConfig, open_session
+    from altraj.common.session import TlsConfig, TransportConfig, open_session
 
     endpoint = f"tls/127.0.0.1:{_free_port()}"
     router = TransportConfig(

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.domain import IDX_ALPHA, IDX_DELTA, IDX_FAR, IDX_H, IDX_MACH, IDX_MPROP, Domain
-from orchestrator.config import DomainConfig, PriorCorridor
-from orchestrator.core.doe import (
+from altraj.common.domain import IDX_ALPHA, IDX_DELTA, IDX_FAR, IDX_H, IDX_MACH, IDX_MPROP, Domain
+from altraj.orchestrator.config import DomainConfig, PriorCorridor
+from altraj.orchestrator.core.doe import (
     adapted_lhs,
     corridor_design,
     corridor_map,

@@ -8,18 +8,18 @@ import numpy as np
 import pytest
 from toy_scenario import TOY_CONFIG
 
-from common.atmosphere import atmosphere
-from common.domain import IDX_DELTA
-from orchestrator.config import InitialState, StudyConfig
-from orchestrator.core.aero import CountingProvider, FunctionProvider
-from orchestrator.core.dynamics import (
+from altraj.common.atmosphere import atmosphere
+from altraj.common.domain import IDX_DELTA
+from altraj.orchestrator.config import InitialState, StudyConfig
+from altraj.orchestrator.core.aero import CountingProvider, FunctionProvider
+from altraj.orchestrator.core.dynamics import (
     MU_EARTH_M3_S2,
     R_EARTH_M,
     TrimmedDynamics,
     initial_state,
 )
-from orchestrator.core.rk45 import integrate
-from orchestrator.core.trim import TrimError
+from altraj.orchestrator.core.rk45 import integrate
+from altraj.orchestrator.core.trim import TrimError
 
 CONFIG = TOY_CONFIG
 DRY = CONFIG.vehicle.dry_mass_kg

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from worker.models import gasdynamics as gd
+from altraj.worker.models import gasdynamics as gd
 
 machs = st.floats(1.2, 25.0)
 

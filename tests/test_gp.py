@@ -12,10 +12,10 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process import kernels as sk_kernels
 
-from common.domain import IDX_CM, N_Y, N_Z, Y_NAMES
-from orchestrator.config import DomainConfig, SurrogateConfig
-from orchestrator.core.aero import AeroProvider
-from orchestrator.core.gp import (
+from altraj.common.domain import IDX_CM, N_Y, N_Z, Y_NAMES
+from altraj.orchestrator.config import DomainConfig, SurrogateConfig
+from altraj.orchestrator.core.aero import AeroProvider
+from altraj.orchestrator.core.gp import (
     INITIAL_LENGTH_SCALE,
     N_THETA,
     SIGNAL_VARIANCE_BOUNDS,
@@ -24,7 +24,7 @@ from orchestrator.core.gp import (
     log_marginal_likelihood,
     squared_differences,
 )
-from orchestrator.core.kernels import KERNELS
+from altraj.orchestrator.core.kernels import KERNELS
 
 DOMAIN = DomainConfig().to_domain()
 KERNEL_NAMES = sorted(KERNELS)

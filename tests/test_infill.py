@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.domain import IDX_H, N_Y, N_Z
-from orchestrator.config import DomainConfig
-from orchestrator.core.infill import select_batch, select_gp, select_random
+from altraj.common.domain import IDX_H, N_Y, N_Z
+from altraj.orchestrator.config import DomainConfig
+from altraj.orchestrator.core.infill import select_batch, select_gp, select_random
 
 DOMAIN = DomainConfig().to_domain()
 WIDTH = DOMAIN.bounds[:, 1] - DOMAIN.bounds[:, 0]

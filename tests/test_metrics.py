@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orchestrator.core.metrics import (
+from altraj.orchestrator.core.metrics import (
     mean_relative_error_pct,
     mean_scaled_difference,
     resample_held,

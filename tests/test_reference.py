@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from orchestrator.cli import main
-from orchestrator.config import StudyConfig, parse_config
-from orchestrator.reference import compute_reference, load_reference
+from altraj.orchestrator.cli import main
+from altraj.orchestrator.config import StudyConfig, parse_config
+from altraj.orchestrator.reference import compute_reference, load_reference
 
 
 def test_reference_json_shows_an_accelerating_climb(capsys):

@@ -11,23 +11,23 @@ import h5py
 import numpy as np
 import pytest
 
-from orchestrator.cli import main
-from orchestrator.config import load_config, parse_config
-from orchestrator.evaluator import LocalEvaluator
-from orchestrator.plots import plot_reference, plot_study, pyplot
-from orchestrator.reference import cached_reference
-from orchestrator.report import default_out_dir, figure_builders
-from orchestrator.report.data import ReportData, load_report_data
-from orchestrator.report.figures import (
+from altraj.orchestrator.cli import main
+from altraj.orchestrator.config import load_config, parse_config
+from altraj.orchestrator.evaluator import LocalEvaluator
+from altraj.orchestrator.plots import plot_reference, plot_study, pyplot
+from altraj.orchestrator.reference import cached_reference
+from altraj.orchestrator.report import default_out_dir, figure_builders
+from altraj.orchestrator.report.data import ReportData, load_report_data
+from altraj.orchestrator.report.figures import (
     chosen_iterations,
     convergence_figure,
     doe_figure,
     robustness_figure,
     trajectory_figure,
 )
-from orchestrator.store import StudyRecord, StudyStore, write_snapshot
-from orchestrator.study import Study, new_record
-from worker.models.representative import evaluate_point
+from altraj.orchestrator.store import StudyRecord, StudyStore, write_snapshot
+from altraj.orchestrator.study import Study, new_record
+from altraj.worker.models.representative import evaluate_point
 
 BUDGET = 30
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -127,7 +127,7 @@ def test_report_command_writes_figures_and_summary(
 
 
 def test_summary_errors_match_the_last_iteration(data: ReportData) -> None:
-    from orchestrator.report.page import summary_rows
+    from altraj.orchestrator.report.page import summary_rows
 
     rows = dict(summary_rows(data))
     last = data.record.iterations[-1].trajectory.attrs
@@ -257,7 +257,7 @@ def test_errors_are_recomputed_against_a_given_reference(
 
 
 def test_without_reference_errors_are_unknown(data: ReportData) -> None:
-    from orchestrator.report.data import iteration_errors
+    from altraj.orchestrator.report.data import iteration_errors
 
     bare = copy.deepcopy(data.record)
     for it in bare.iterations:
@@ -280,7 +280,7 @@ def test_a_single_iteration_study_has_no_first_doe_or_convergence(data: ReportDa
 
 
 def test_robustness_figure_has_median_and_band_per_strategy(robustness_file: Path) -> None:
-    from orchestrator.report.data import load_robustness
+    from altraj.orchestrator.report.data import load_robustness
 
     fig = robustness_figure(load_robustness(robustness_file))
     assert len(fig.axes) == 2

@@ -8,9 +8,9 @@ import time
 import numpy as np
 import pytest
 
-from worker.adapters.base import Adapter, AdapterFailure, FailureClass
-from worker.adapters.registry import load_adapter
-from worker.models.representative import evaluate_point
+from altraj.worker.adapters.base import Adapter, AdapterFailure, FailureClass
+from altraj.worker.adapters.registry import load_adapter
+from altraj.worker.models.representative import evaluate_point
 
 Z = np.array([26e3, 6.5, 3.0, 2.0, 0.025, 300.0])
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from orchestrator.core.rk45 import DormandPrince45, StepSizeTooSmall, integrate
+from altraj.orchestrator.core.rk45 import DormandPrince45, StepSizeTooSmall, integrate
 
 
 def decay(t, y):

@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.domain import IDX_CM, N_Y, N_Z
-from orchestrator.config import DomainConfig, SurrogateConfig
-from orchestrator.core.aero import AeroProvider
-from orchestrator.core.gp import IDX_LOG_NOISE, IDX_LOG_SIGNAL, N_THETA, GPBank
-from orchestrator.core.kernels import KERNELS
-from orchestrator.core.samples import (
+from altraj.common.domain import IDX_CM, N_Y, N_Z
+from altraj.orchestrator.config import DomainConfig, SurrogateConfig
+from altraj.orchestrator.core.aero import AeroProvider
+from altraj.orchestrator.core.gp import IDX_LOG_NOISE, IDX_LOG_SIGNAL, N_THETA, GPBank
+from altraj.orchestrator.core.kernels import KERNELS
+from altraj.orchestrator.core.samples import (
     DEFAULT_FEATURES,
     FourierPrior,
     draw_posterior_samples,

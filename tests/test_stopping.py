@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from orchestrator.config import StopConfig
-from orchestrator.core.stopping import StagnationMonitor, StopDecision, stop_decision
+from altraj.orchestrator.config import StopConfig
+from altraj.orchestrator.core.stopping import StagnationMonitor, StopDecision, stop_decision
 
 GRID = np.linspace(0.0, 1.0, 11)
 

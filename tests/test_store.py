@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orchestrator.journal import Journal, read_journal
-from orchestrator.store import (
+from altraj.orchestrator.journal import Journal, read_journal
+from altraj.orchestrator.store import (
     DoeRow,
     IterationRecord,
     StoreError,
@@ -156,7 +156,7 @@ def test_a_short_journal_write_raises_and_leaves_no_torn_line(tmp_path, monkeypa
     """A disk that accepts only part of a write: not acknowledged, nothing half kept."""
     import os
 
-    from orchestrator import journal as journal_module
+    from altraj.orchestrator import journal as journal_module
 
     path = tmp_path / "j"
     journal = Journal(path)

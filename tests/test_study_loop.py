@@ -5,15 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.domain import N_Z
-from orchestrator.config import parse_config
-from orchestrator.core.doe import adapted_lhs
-from orchestrator.evaluator import LocalEvaluator
-from orchestrator.reference import compute_reference
-from orchestrator.store import StudyStore, load_study
-from orchestrator.study import Study, StudyAborted, new_record
-from worker.adapters.base import AdapterFailure, FailureClass
-from worker.models.representative import evaluate_point
+from altraj.common.domain import N_Z
+from altraj.orchestrator.config import parse_config
+from altraj.orchestrator.core.doe import adapted_lhs
+from altraj.orchestrator.evaluator import LocalEvaluator
+from altraj.orchestrator.reference import compute_reference
+from altraj.orchestrator.store import StudyStore, load_study
+from altraj.orchestrator.study import Study, StudyAborted, new_record
+from altraj.worker.adapters.base import AdapterFailure, FailureClass
+from altraj.worker.models.representative import evaluate_point
 
 # A short scenario (40 s of the example ascent) keeps these tests fast.
 SHORT = {"integrator": {"t_final_s": 40.0}}
@@ -204,7 +204,7 @@ def test_reading_jobs_in_flight_while_another_thread_records_results(tmp_path):
     """The dispatcher records results on its own thread while the loop picks infill."""
     import threading
 
-    from orchestrator.store import DoeRow
+    from altraj.orchestrator.store import DoeRow
 
     cfg = config()
     store = StudyStore.create(tmp_path / "s.h5", new_record(cfg))

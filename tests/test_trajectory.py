@@ -6,15 +6,15 @@ import numpy as np
 import pytest
 from toy_scenario import TOY_CONFIG
 
-from common.domain import IDX_DELTA
-from orchestrator.config import (
+from altraj.common.domain import IDX_DELTA
+from altraj.orchestrator.config import (
     ControlLaw,
     DomainConfig,
     StudyConfig,
 )
-from orchestrator.core.aero import CountingProvider, FunctionProvider
-from orchestrator.core.dynamics import R_EARTH_M, TrimmedDynamics
-from orchestrator.core.trajectory import integrate_trajectory, interpolate
+from altraj.orchestrator.core.aero import CountingProvider, FunctionProvider
+from altraj.orchestrator.core.dynamics import R_EARTH_M, TrimmedDynamics
+from altraj.orchestrator.core.trajectory import integrate_trajectory, interpolate
 
 CONFIG = TOY_CONFIG
 FAR = CONFIG.control.far[0]  # the default fuel schedule is constant

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from common.domain import IDX_ALPHA, IDX_CM, IDX_DELTA
-from orchestrator.core.aero import CountingProvider, FunctionProvider
-from orchestrator.core.trim import ElevatorTrim, TrimError, TrimState
+from altraj.common.domain import IDX_ALPHA, IDX_CM, IDX_DELTA
+from altraj.orchestrator.core.aero import CountingProvider, FunctionProvider
+from altraj.orchestrator.core.trim import ElevatorTrim, TrimError, TrimState
 
 TOL = 1e-7
 RANGE = (-20.0, 20.0)

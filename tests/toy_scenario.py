@@ -7,7 +7,7 @@ vehicle that the analytic toy aero models of the tests can fly.
 
 from __future__ import annotations
 
-from orchestrator.config import (
+from altraj.orchestrator.config import (
     ControlLaw,
     DomainConfig,
     IntegratorConfig,

@@ -2,7 +2,7 @@
 
 Each child is started with the ``spawn`` method (never fork: this parent opens no
 Zenoh session, and a forked Zenoh runtime hangs), runs
-:func:`worker.service.run_worker` with its own session and the id
+:func:`altraj.worker.service.run_worker` with its own session and the id
 ``<id>-<i>``. A stop signal to the parent is forwarded to every child (the first
 one lets them finish their current job, a second one abandons it); SIGINT is
 ignored by the parent, since a terminal's Ctrl-C reaches the children directly.
@@ -15,7 +15,7 @@ import multiprocessing
 import signal
 from types import FrameType
 
-from worker.service import WorkerOptions, default_worker_id, run_worker
+from altraj.worker.service import WorkerOptions, default_worker_id, run_worker
 
 
 def run_pool(options: WorkerOptions, processes: int) -> int:

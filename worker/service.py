@@ -11,7 +11,7 @@ other exception as a ``permanent`` one with the traceback tail.
 Signals: the first SIGTERM/SIGINT finishes the current job, sends its result and
 exits; a second one abandons the job (the token disappears, the orchestrator
 re-queues it). ``--drain`` exits once the orchestrator has no job to give.
-``--processes N`` runs N independent worker processes (worker.pool).
+``--processes N`` runs N independent worker processes (altraj.worker.pool).
 """
 
 from __future__ import annotations
@@ -35,9 +35,9 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from common.errors import UserError
-from common.keys import StudyKeys, check_name
-from common.messages import (
+from altraj.common.errors import UserError
+from altraj.common.keys import StudyKeys, check_name
+from altraj.common.messages import (
     MAX_LOG_TAIL_CHARS,
     MAX_MESSAGE_CHARS,
     Ack,
@@ -50,14 +50,14 @@ from common.messages import (
     decode,
     decode_job_reply,
 )
-from common.session import (
+from altraj.common.session import (
     TransportConfig,
     add_transport_arguments,
     open_session,
     transport_from_args,
 )
-from worker.adapters.base import Adapter, AdapterFailure, FailureClass, checked_output
-from worker.adapters.registry import UnknownAdapterError, load_adapter
+from altraj.worker.adapters.base import Adapter, AdapterFailure, FailureClass, checked_output
+from altraj.worker.adapters.registry import UnknownAdapterError, load_adapter
 
 log = logging.getLogger("altraj.worker")
 
@@ -385,13 +385,13 @@ def run(args: argparse.Namespace) -> int:
     options = options_from_args(args)
     if args.processes == 1:
         return run_worker(options)
-    from worker.pool import run_pool
+    from altraj.worker.pool import run_pool
 
     return run_pool(options, args.processes)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m worker.service``: the same as ``altraj worker``."""
+    """``python -m altraj.worker.service``: the same as ``altraj worker``."""
     parser = argparse.ArgumentParser(prog="altraj worker", description=__doc__.splitlines()[0])
     add_arguments(parser)
     args = parser.parse_args(argv)

@@ -37,10 +37,10 @@ from pathlib import Path
 
 import numpy as np
 
-from common.domain import Y_NAMES, OutOfDomainError
-from worker.adapters.casefiles import read_dakota_parameters
-from worker.models import gasdynamics as gd
-from worker.models.representative import RepresentativeModel
+from altraj.common.domain import Y_NAMES, OutOfDomainError
+from altraj.worker.adapters.casefiles import read_dakota_parameters
+from altraj.worker.models import gasdynamics as gd
+from altraj.worker.models.representative import RepresentativeModel
 
 EX_TEMPFAIL = 75
 MAX_UNSTEADINESS = 0.02  # relative std of the ramp pressure over the averaging window

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from orchestrator.commands.common_args import add_config_argument, print_json
+from altraj.orchestrator.commands.common_args import add_config_argument, print_json
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -16,8 +16,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from orchestrator.config import load_config
-    from orchestrator.reference import compute_reference, save_reference, state_summary
+    from altraj.orchestrator.config import load_config
+    from altraj.orchestrator.reference import compute_reference, save_reference, state_summary
 
     config = load_config(args.config)
     ref = compute_reference(config)
@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         save_reference(args.out, ref, config)
     if args.plot:
-        from orchestrator.plots import plot_reference
+        from altraj.orchestrator.plots import plot_reference
 
         plot_reference(traj, args.plot)
     if args.json:

@@ -24,7 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from orchestrator.report import build_report
+    from altraj.orchestrator.report import build_report
 
     for path in build_report(args.study, args.reference, args.robustness, args.out):
         print(path)

@@ -15,11 +15,11 @@ import sys
 import threading
 import time
 
-from common.errors import UserError
-from common.logs import add_logging_arguments, configure_logging
-from common.processes import altraj_command, spawn, stop_processes
-from orchestrator.commands.common_args import add_config_argument, print_json
-from orchestrator.commands.study import (
+from altraj.common.errors import UserError
+from altraj.common.logs import add_logging_arguments, configure_logging
+from altraj.common.processes import altraj_command, spawn, stop_processes
+from altraj.orchestrator.commands.common_args import add_config_argument, print_json
+from altraj.orchestrator.commands.study import (
     add_force_argument,
     add_study_overrides,
     apply_overrides,
@@ -30,7 +30,7 @@ from orchestrator.commands.study import (
     summary_dict,
     writable_store,
 )
-from orchestrator.study import Study
+from altraj.orchestrator.study import Study
 
 WORKER_STOP_S = 30.0  # how long workers get to finish their job after SIGTERM
 
@@ -93,11 +93,11 @@ def stop_workers(workers: list[subprocess.Popen]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from common.session import router_transport
-    from orchestrator.config import load_config
-    from orchestrator.dispatcher import DispatcherConfig
-    from orchestrator.reference import cached_reference
-    from orchestrator.service import open_store, serve_study
+    from altraj.common.session import router_transport
+    from altraj.orchestrator.config import load_config
+    from altraj.orchestrator.dispatcher import DispatcherConfig
+    from altraj.orchestrator.reference import cached_reference
+    from altraj.orchestrator.service import open_store, serve_study
 
     if args.workers < 1:
         raise UserError(f"--workers must be at least 1, got {args.workers}")
@@ -132,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
         store.close()
     plot = args.plot or str(out.with_suffix(".png"))
     try:
-        from orchestrator.plots import plot_study
+        from altraj.orchestrator.plots import plot_study
 
         record = store.record
         plot_study(

@@ -5,11 +5,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from common.errors import UserError
-from common.logs import add_logging_arguments, configure_logging
-from common.session import add_transport_arguments, transport_from_args
-from orchestrator.commands.common_args import add_config_argument, print_json
-from orchestrator.commands.study import (
+from altraj.common.errors import UserError
+from altraj.common.logs import add_logging_arguments, configure_logging
+from altraj.common.session import add_transport_arguments, transport_from_args
+from altraj.orchestrator.commands.common_args import add_config_argument, print_json
+from altraj.orchestrator.commands.study import (
     add_study_overrides,
     apply_overrides,
     print_summary,
@@ -17,8 +17,8 @@ from orchestrator.commands.study import (
     resumed_config,
     summary_dict,
 )
-from orchestrator.config import StudyConfig
-from orchestrator.store import TrajectoryArrays
+from altraj.orchestrator.config import StudyConfig
+from altraj.orchestrator.store import TrajectoryArrays
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -64,7 +64,7 @@ def resolve_reference(
     option: str | None, config: StudyConfig, out: Path
 ) -> TrajectoryArrays | None:
     """The reference trajectory named by ``--reference`` (None, 'auto' or a file)."""
-    from orchestrator.reference import cached_reference, load_reference
+    from altraj.orchestrator.reference import cached_reference, load_reference
 
     if option is None:
         return None
@@ -74,9 +74,9 @@ def resolve_reference(
 
 
 def run(args: argparse.Namespace) -> int:
-    from orchestrator.config import load_config
-    from orchestrator.dispatcher import DispatcherConfig
-    from orchestrator.service import open_store, serve_study
+    from altraj.orchestrator.config import load_config
+    from altraj.orchestrator.dispatcher import DispatcherConfig
+    from altraj.orchestrator.service import open_store, serve_study
 
     configure_logging(args)
     out = Path(args.out or f"{args.study}.h5")
@@ -88,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
     if args.lease <= 0 or bad_attempts or args.queue < 0:
         raise UserError("--lease must be > 0, --max-attempts >= 1 and --queue >= 0")
     if args.resume:
-        from orchestrator.store import load_study
+        from altraj.orchestrator.store import load_study
 
         config = resumed_config(args, load_study(out).config_json, str(out))
     else:

@@ -11,10 +11,10 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from common.errors import UserError
-from orchestrator.commands.common_args import add_config_argument, print_json
-from orchestrator.config import StudyConfig, load_config, parse_config
-from orchestrator.study import StudySummary
+from altraj.common.errors import UserError
+from altraj.orchestrator.commands.common_args import add_config_argument, print_json
+from altraj.orchestrator.config import StudyConfig, load_config, parse_config
+from altraj.orchestrator.study import StudySummary
 
 
 def add_study_overrides(parser: argparse.ArgumentParser) -> None:
@@ -123,11 +123,11 @@ def progress_printer(event: dict[str, Any]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from orchestrator.evaluator import LocalEvaluator
-    from orchestrator.reference import cached_reference, load_reference
-    from orchestrator.store import StudyStore
-    from orchestrator.study import Study, new_record
-    from worker.models.representative import evaluate_point
+    from altraj.orchestrator.evaluator import LocalEvaluator
+    from altraj.orchestrator.reference import cached_reference, load_reference
+    from altraj.orchestrator.store import StudyStore
+    from altraj.orchestrator.study import Study, new_record
+    from altraj.worker.models.representative import evaluate_point
 
     if args.resume:
         if not args.out:

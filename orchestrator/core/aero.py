@@ -2,7 +2,7 @@
 
 The dynamics never know which one they run on. A provider maps rows of
 z = (h, M, alpha, delta, far, m_prop) to rows of y = (CD, CL, Cm, mdot_air);
-see :mod:`common.domain` for units. ``pitching_moment`` exists so that the trim
+see :mod:`altraj.common.domain` for units. ``pitching_moment`` exists so that the trim
 root solve, which needs only Cm, can take a cheaper path (one GP instead of four).
 """
 
@@ -13,7 +13,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from common.domain import IDX_CM
+from altraj.common.domain import IDX_CM
 
 
 @runtime_checkable

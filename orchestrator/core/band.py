@@ -1,13 +1,13 @@
 """An error bar on the trajectory: the GP uncertainty propagated through the dynamics.
 
-M pathwise posterior samples of the GP bank (:mod:`orchestrator.core.samples`) are
+M pathwise posterior samples of the GP bank (:mod:`altraj.orchestrator.core.samples`) are
 each flown through the *same* trimmed dynamics and RK45 as the mean
-(:func:`orchestrator.core.trajectory.integrate_trajectory`), each with its own
+(:func:`altraj.orchestrator.core.trajectory.integrate_trajectory`), each with its own
 adaptive steps. On a common time grid (the study's ``linspace(0, t_final, 201)``,
 or the mean trajectory's t_k) the band is the pair of empirical quantiles
 (default 5 % and 95 %) of the M sample trajectories, per variable; a sample that
 ended early (left the domain, ran out of propellant, could not trim) holds its last
-state (:func:`orchestrator.core.metrics.resample_held`), as the error metrics do.
+state (:func:`altraj.orchestrator.core.metrics.resample_held`), as the error metrics do.
 
 The band's scalar size is its relative width
 
@@ -27,14 +27,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from common.domain import IDX_ALPHA, IDX_H, IDX_MACH
-from orchestrator.config import StopConfig, StudyConfig
-from orchestrator.core.dynamics import IDX_DOWNRANGE, IDX_GAMMA, IDX_MASS, IDX_V
-from orchestrator.core.gp import GPBank
-from orchestrator.core.metrics import resample_held
-from orchestrator.core.samples import DEFAULT_FEATURES, draw_posterior_samples
-from orchestrator.core.stopping import StagnationMonitor, StopDecision, stop_decision
-from orchestrator.core.trajectory import Trajectory, integrate_trajectory
+from altraj.common.domain import IDX_ALPHA, IDX_H, IDX_MACH
+from altraj.orchestrator.config import StopConfig, StudyConfig
+from altraj.orchestrator.core.dynamics import IDX_DOWNRANGE, IDX_GAMMA, IDX_MASS, IDX_V
+from altraj.orchestrator.core.gp import GPBank
+from altraj.orchestrator.core.metrics import resample_held
+from altraj.orchestrator.core.samples import DEFAULT_FEATURES, draw_posterior_samples
+from altraj.orchestrator.core.stopping import StagnationMonitor, StopDecision, stop_decision
+from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
 
 Array = NDArray[np.float64]
 
@@ -162,7 +162,7 @@ def band_stop_decision(
     evaluations: int,
     config: StopConfig,
 ) -> StopDecision:
-    """:func:`~orchestrator.core.stopping.stop_decision` extended by the band rules.
+    """:func:`~altraj.orchestrator.core.stopping.stop_decision` extended by the band rules.
 
     ``rule = "band"``: stop when ``band_width`` (:attr:`BandResult.relative_width` of
     this iteration) < ``band_tolerance``; ``"band+stagnation"``: when that holds and

@@ -16,7 +16,7 @@ from itertools import pairwise
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from orchestrator.config import ControlLaw
+from altraj.orchestrator.config import ControlLaw
 
 
 class PiecewiseLinear:

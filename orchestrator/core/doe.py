@@ -40,8 +40,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.stats import qmc
 
-from common.domain import IDX_H, IDX_MACH, IDX_MPROP, N_Z, Domain
-from orchestrator.config import PriorCorridor
+from altraj.common.domain import IDX_H, IDX_MACH, IDX_MPROP, N_Z, Domain
+from altraj.orchestrator.config import PriorCorridor
 
 #: Columns scattered in the corridor around the prior, in the order of :func:`prior_at`;
 #: the others (alpha, delta, far) are mapped onto the whole domain.
@@ -86,7 +86,7 @@ def corridor_map(
     Parameters
     ----------
     unit:
-        (n, 6) points in [0, 1]^6, columns in :data:`common.domain.Z_NAMES` order.
+        (n, 6) points in [0, 1]^6, columns in :data:`altraj.common.domain.Z_NAMES` order.
     along_track:
         (n,) along-track positions s in [0, 1] on the prior trajectory.
 

@@ -30,11 +30,11 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from common.atmosphere import atmosphere as standard_atmosphere
-from orchestrator.config import StudyConfig
-from orchestrator.core.aero import AeroProvider
-from orchestrator.core.control import Guidance
-from orchestrator.core.trim import ElevatorTrim, TrimState
+from altraj.common.atmosphere import atmosphere as standard_atmosphere
+from altraj.orchestrator.config import StudyConfig
+from altraj.orchestrator.core.aero import AeroProvider
+from altraj.orchestrator.core.control import Guidance
+from altraj.orchestrator.core.trim import ElevatorTrim, TrimState
 
 R_EARTH_M = 6_371_000.0
 """Mean Earth radius [m] (IUGG mean radius R1, rounded to the metre)."""
@@ -48,7 +48,7 @@ STATE_UNITS: tuple[str, ...] = ("m", "m/s", "rad", "kg", "m")
 
 Atmosphere = Callable[[float], tuple[float, float, float, float]]
 """h [m] -> (T [K], p [Pa], rho [kg/m^3], a [m/s]); by default the scalar US 1976
-standard atmosphere of :mod:`common.atmosphere`."""
+standard atmosphere of :mod:`altraj.common.atmosphere`."""
 
 
 def initial_state(
@@ -74,7 +74,7 @@ class TrimmedDynamics:
     ``rhs(t, x)`` returns (x' (5,), z (6,)), z being the aero input actually used.
     ``rhs_evaluations`` counts the calls; ``trim_state`` carries the trim's warm
     start from one call to the next. Count aero calls by passing a
-    :class:`~orchestrator.core.aero.CountingProvider`.
+    :class:`~altraj.orchestrator.core.aero.CountingProvider`.
     """
 
     def __init__(
@@ -133,7 +133,7 @@ class TrimmedDynamics:
         self, t: float, x: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(x' (5,), z (6,)) at time t [s] and state x (5,). Raises
-        :class:`~orchestrator.core.trim.TrimError` if Cm = 0 has no root in range."""
+        :class:`~altraj.orchestrator.core.trim.TrimError` if Cm = 0 has no root in range."""
         self.rhs_evaluations += 1
         r, v, gamma, m, _ = x.tolist()
         h, mach, alpha, far, m_prop, rho = self._condition(t, r, v, gamma, m)

@@ -2,13 +2,13 @@
 
 Each output y_j in (CD, CL, Cm, mdot_air) gets its own GP with
 
-* inputs scaled to the unit cube by a :class:`common.domain.Domain`,
+* inputs scaled to the unit cube by a :class:`altraj.common.domain.Domain`,
 * outputs standardised by the mean and (population) standard deviation of the
   training values; the constant prior mean is therefore the sample mean of the
   training outputs (zero in standardised units), exactly scikit-learn's
   ``normalize_y=True`` convention, not the generalised-least-squares estimate,
 * an anisotropic (ARD) Matérn-5/2 or RBF kernel k = s2 f(s) (see
-  :mod:`orchestrator.core.kernels`) plus homoscedastic noise sigma2 I,
+  :mod:`altraj.orchestrator.core.kernels`) plus homoscedastic noise sigma2 I,
 * hyperparameters maximising the log marginal likelihood (R&W 2006 eq. 2.30,
   paper eq. 4-5) with its analytic gradient (R&W eq. 5.9) by L-BFGS-B with
   random restarts, as scikit-learn's ``GaussianProcessRegressor`` does.
@@ -47,9 +47,9 @@ from scipy.optimize import minimize
 from scipy.spatial.distance import cdist
 from threadpoolctl import ThreadpoolController
 
-from common.domain import IDX_CM, N_Y, N_Z, Y_NAMES, Z_NAMES, Domain
-from orchestrator.config import SurrogateConfig
-from orchestrator.core.kernels import KERNELS, StationaryKernel
+from altraj.common.domain import IDX_CM, N_Y, N_Z, Y_NAMES, Z_NAMES, Domain
+from altraj.orchestrator.config import SurrogateConfig
+from altraj.orchestrator.core.kernels import KERNELS, StationaryKernel
 
 Array = NDArray[np.float64]
 
@@ -367,7 +367,7 @@ def _posterior(
 class GPBank:
     """Four independent GPs, one per output (CD, CL, Cm, mdot_air), behind one interface.
 
-    Satisfies :class:`orchestrator.core.aero.AeroProvider`: ``evaluate`` returns the
+    Satisfies :class:`altraj.orchestrator.core.aero.AeroProvider`: ``evaluate`` returns the
     posterior means, ``pitching_moment`` the Cm mean. A fit replaces the posterior
     atomically; do not run two fits of one bank concurrently.
 
@@ -539,7 +539,7 @@ class GPBank:
         standardised weights alpha (n, 4) instead of (K + sigma2 I)^-1 y; hyperparameters,
         factors and variances are shared. All mean paths (:meth:`mean_row`,
         :meth:`pitching_moment`, ...) then evaluate that kernel expansion: the update
-        term of a pathwise posterior sample (:mod:`orchestrator.core.samples`)."""
+        term of a pathwise posterior sample (:mod:`altraj.orchestrator.core.samples`)."""
         post = self._state()
         alpha = np.asarray(alpha, dtype=float).reshape(post.x.shape[0], N_Y)
         clone = copy.copy(self)

@@ -22,7 +22,7 @@ Strategies:
 * :func:`select_batch`, our pool-filling extension (DESIGN.md): k points chosen
   greedily, each on the variance conditioned on the pending and already chosen points;
 * the paper's "No infill" needs no selection: it is a fresh
-  :func:`orchestrator.core.doe.adapted_lhs` of the size compared against.
+  :func:`altraj.orchestrator.core.doe.adapted_lhs` of the size compared against.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from common.domain import N_Z, Domain
+from altraj.common.domain import N_Z, Domain
 
 #: (z_query (m, 6), z_extra (p, 6)) -> (m, 4): each GP's predictive variance at z_query
 #: with the extra inputs z_extra added to its training inputs. The variance of a GP

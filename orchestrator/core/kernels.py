@@ -75,4 +75,4 @@ MATERN52 = StationaryKernel("matern52", 5.0, _matern52_profile, _matern52_profil
 RBF = StationaryKernel("rbf", 0.5, _rbf_profile, _rbf_profile_and_weight)
 
 KERNELS: dict[str, StationaryKernel] = {k.name: k for k in (MATERN52, RBF)}
-"""Kernels by the name :class:`orchestrator.config.SurrogateConfig` uses."""
+"""Kernels by the name :class:`altraj.orchestrator.config.SurrogateConfig` uses."""

@@ -9,7 +9,7 @@ that; a weight-space prior plus a pathwise update can (Wilson et al. 2020,
     f_post(x) = f_prior(x) + k(x, X) (K + sigma2 I)^-1 (y - f_prior(X) - eps),
     eps ~ N(0, sigma2 I),                                           (Matheron's rule)
 
-in the standardised units of :mod:`orchestrator.core.gp`, with
+in the standardised units of :mod:`altraj.orchestrator.core.gp`, with
 
 * f_prior(x) = sqrt(2 s2 / F) sum_i w_i cos(omega_i . (x / l) + b_i), w_i ~ N(0, 1),
   b_i ~ U(0, 2 pi) and omega_i drawn from the kernel's normalised spectral density
@@ -19,7 +19,7 @@ in the standardised units of :mod:`orchestrator.core.gp`, with
   Williams 2006, eq. 4.15, with omega = 2 pi s and l = 1): a multivariate Student-t
   with 2 nu = 5 degrees of freedom and identity scale, i.e. omega = g / sqrt(u / 5),
   g ~ N(0, I_6), u ~ chi2_5. r = |x - x'| / l is the distance of
-  :mod:`orchestrator.core.kernels` (s = c r^2);
+  :mod:`altraj.orchestrator.core.kernels` (s = c r^2);
 * k(x, X) the exact kernel (not its features) and (K + sigma2 I)^-1 applied by the
   fit's Cholesky factors, so the update is exact ("decoupled" sampling).
 
@@ -46,9 +46,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from common.domain import IDX_CM, N_Y, N_Z
-from orchestrator.core.gp import IDX_LOG_SIGNAL, GPBank
-from orchestrator.core.kernels import MATERN52, RBF, StationaryKernel
+from altraj.common.domain import IDX_CM, N_Y, N_Z
+from altraj.orchestrator.core.gp import IDX_LOG_SIGNAL, GPBank
+from altraj.orchestrator.core.kernels import MATERN52, RBF, StationaryKernel
 
 Array = NDArray[np.float64]
 

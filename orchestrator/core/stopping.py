@@ -3,13 +3,13 @@ trajectory between iterations, or the evaluation budget.
 
 Stagnation. The surrogate trajectory of every iteration is resampled by the caller
 onto one common time grid (e.g. the reference-free grid ``linspace(0, t_final)``
-with :func:`orchestrator.core.metrics.resample_held`), as an (N_grid, n_vars) array
+with :func:`altraj.orchestrator.core.metrics.resample_held`), as an (N_grid, n_vars) array
 of states. The change at iteration n is
 
     c_n = (1 / W) * sum_{q=1..W} d(x_n, x_{n-q}),
 
 with W = ``window`` and d the mean normalised difference
-:func:`orchestrator.core.metrics.trajectory_change` (each state divided by the mean
+:func:`altraj.orchestrator.core.metrics.trajectory_change` (each state divided by the mean
 absolute value of its own column in x_n). c_n is infinite until W earlier
 trajectories exist. The study has stagnated when c_n < ``tolerance`` at ``patience``
 successive iterations; the paper uses W = 5 and patience 5.
@@ -25,8 +25,8 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from orchestrator.config import StopConfig
-from orchestrator.core.metrics import trajectory_change
+from altraj.orchestrator.config import StopConfig
+from altraj.orchestrator.core.metrics import trajectory_change
 
 #: "stagnation" and "budget" are decided here; "exhausted" is the loop's (no infill
 #: point left that is not a known one).

@@ -1,7 +1,7 @@
 """One trajectory of the trimmed dynamics, on the exact model or on a surrogate.
 
 :func:`integrate_trajectory` runs the Dormand-Prince integrator of
-:mod:`orchestrator.core.rk45` from t = 0 to the configured final time and keeps,
+:mod:`altraj.orchestrator.core.rk45` from t = 0 to the configured final time and keeps,
 at every accepted step t_k, the state and the aero input z(t_k) (the FSAL stage's,
 so no extra aero call). It ends early, at the located crossing, when
 
@@ -10,7 +10,7 @@ so no extra aero call). It ends early, at the located crossing, when
   ``"left_domain:mach"``, ``"left_domain:alpha"``;
 
 and at the last accepted step when the elevator cannot trim (``"no_trim"``, the
-:class:`~orchestrator.core.trim.TrimError` message kept: on a surrogate this says
+:class:`~altraj.orchestrator.core.trim.TrimError` message kept: on a surrogate this says
 the surrogate is poor there, and the caller decides whether it is an error) or the
 step size collapses (``"integrator_failed"``). Otherwise ``"final_time"``.
 """
@@ -23,11 +23,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from common.atmosphere import atmosphere as standard_atmosphere
-from common.domain import IDX_ALPHA, IDX_DELTA, IDX_FAR, IDX_MACH, IDX_MPROP
-from orchestrator.config import StudyConfig
-from orchestrator.core.aero import AeroProvider, CountingProvider
-from orchestrator.core.dynamics import (
+from altraj.common.atmosphere import atmosphere as standard_atmosphere
+from altraj.common.domain import IDX_ALPHA, IDX_DELTA, IDX_FAR, IDX_MACH, IDX_MPROP
+from altraj.orchestrator.config import StudyConfig
+from altraj.orchestrator.core.aero import AeroProvider, CountingProvider
+from altraj.orchestrator.core.dynamics import (
     IDX_DOWNRANGE,
     IDX_GAMMA,
     IDX_MASS,
@@ -38,9 +38,9 @@ from orchestrator.core.dynamics import (
     TrimmedDynamics,
     initial_state,
 )
-from orchestrator.core.metrics import resample_held
-from orchestrator.core.rk45 import Guard, Solution, integrate
-from orchestrator.core.trim import TrimError
+from altraj.orchestrator.core.metrics import resample_held
+from altraj.orchestrator.core.rk45 import Guard, Solution, integrate
+from altraj.orchestrator.core.trim import TrimError
 
 GUARDED = ((0, "h", " m"), (1, "mach", ""), (2, "alpha", " deg"))
 """(index in :meth:`TrimmedDynamics.flight_condition`, z name, unit as printed) of the

@@ -30,8 +30,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import brentq
 
-from common.domain import IDX_ALPHA, IDX_CM, IDX_DELTA, IDX_H, IDX_MACH
-from orchestrator.core.aero import AeroProvider
+from altraj.common.domain import IDX_ALPHA, IDX_CM, IDX_DELTA, IDX_H, IDX_MACH
+from altraj.orchestrator.core.aero import AeroProvider
 
 WARM_EVALUATIONS = 5
 """Secant evaluations tried from the warm start before falling back on Brent's method."""

@@ -1,8 +1,8 @@
 """``altraj report``: the paper's figures for one study and a one-page summary.
 
-:func:`build_report` reads the study (:mod:`orchestrator.report.data`), draws the
-figures (:mod:`orchestrator.report.figures`) and writes ``index.md`` and
-``index.html`` (:mod:`orchestrator.report.page`). docs/report.md lists the files.
+:func:`build_report` reads the study (:mod:`altraj.orchestrator.report.data`), draws the
+figures (:mod:`altraj.orchestrator.report.figures`) and writes ``index.md`` and
+``index.html`` (:mod:`altraj.orchestrator.report.page`). docs/report.md lists the files.
 """
 
 from __future__ import annotations
@@ -12,16 +12,16 @@ from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from orchestrator.plots import save_figure
-from orchestrator.report.data import ReportData, load_report_data
-from orchestrator.report.figures import (
+from altraj.orchestrator.plots import save_figure
+from altraj.orchestrator.report.data import ReportData, load_report_data
+from altraj.orchestrator.report.figures import (
     convergence_figure,
     doe_figure,
     robustness_figure,
     strategy_label,
     trajectory_figure,
 )
-from orchestrator.report.page import FigureEntry, summary_rows, write_html, write_markdown
+from altraj.orchestrator.report.page import FigureEntry, summary_rows, write_html, write_markdown
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure

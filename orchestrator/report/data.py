@@ -14,8 +14,8 @@ import h5py
 import numpy as np
 from numpy.typing import NDArray
 
-from common.errors import UserError
-from orchestrator.store import StudyRecord, TrajectoryArrays, load_study
+from altraj.common.errors import UserError
+from altraj.orchestrator.store import StudyRecord, TrajectoryArrays, load_study
 
 Band = tuple[NDArray[np.float64], NDArray[np.float64]]
 QUARTILE_KEYS = ("median", "q25", "q75")
@@ -73,7 +73,7 @@ def load_report_data(
     With ``reference`` the errors are recomputed against that trajectory; otherwise
     they come from the iteration attributes, or from the store's own reference.
     """
-    from orchestrator.reference import load_reference
+    from altraj.orchestrator.reference import load_reference
 
     path = Path(study)
     if not path.exists():
@@ -104,7 +104,7 @@ def iteration_errors(
     ``recompute`` is set or they are absent; then the errors are computed against
     ``reference`` when there is one.
     """
-    from orchestrator.study import reference_errors
+    from altraj.orchestrator.study import reference_errors
 
     rows = []
     for it in record.iterations:

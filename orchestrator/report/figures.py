@@ -1,5 +1,5 @@
 """The report's figures, each built by a function that returns the matplotlib
-Figure (so tests can inspect it) and saved by :func:`orchestrator.plots.save_figure`.
+Figure (so tests can inspect it) and saved by :func:`altraj.orchestrator.plots.save_figure`.
 
 They follow the paper: trajectories against the reference at chosen iterations
 (Figs 8, 11), the DoE in the altitude-Mach and alpha-Mach planes (Figs 9, 10, 12),
@@ -14,8 +14,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from common.domain import N_Z, Y_NAMES, Y_UNITS
-from orchestrator.plots import (
+from altraj.common.domain import N_Z, Y_NAMES, Y_UNITS
+from altraj.orchestrator.plots import (
     ALPHA,
     ALTITUDE,
     MACH,
@@ -31,8 +31,8 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from orchestrator.report.data import Quartiles, ReportData, Robustness
-    from orchestrator.store import IterationRecord, TrajectoryArrays
+    from altraj.orchestrator.report.data import Quartiles, ReportData, Robustness
+    from altraj.orchestrator.store import IterationRecord, TrajectoryArrays
 
 PLANES: tuple[tuple[ZVar, ZVar], ...] = ((MACH, ALTITUDE), (MACH, ALPHA))
 STRATEGY_LABELS = {"gp": "GP infill", "random": "Random infill", "none": "No infill"}

@@ -9,7 +9,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from orchestrator.report.data import ReportData
+from altraj.orchestrator.report.data import ReportData
 
 
 @dataclass(frozen=True)

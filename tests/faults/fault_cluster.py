@@ -3,7 +3,7 @@
 :class:`FaultCluster` extends :class:`zenoh_cluster.Cluster` (free loopback
 endpoint, per-process stderr files, SIGKILL of every process at teardown) with
 the real ``altraj orchestrator`` and ``altraj worker`` processes of one study,
-run with the audited adapter of :mod:`bench.faults`, so that each evaluation is
+run with the audited adapter of :mod:`altraj.bench.faults`, so that each evaluation is
 logged. :func:`assert_invariants` is the check every fault test ends with.
 """
 
@@ -19,7 +19,7 @@ from typing import Any
 import zenoh
 from zenoh_cluster import Cluster, wait_for
 
-from bench.faults import (
+from altraj.bench.faults import (
     Audit,
     JournalWatcher,
     audit,
@@ -30,7 +30,7 @@ from bench.faults import (
     write_adapter_config,
     write_study_config,
 )
-from orchestrator.journal import read_journal
+from altraj.orchestrator.journal import read_journal
 
 HERE = Path(__file__).resolve().parent
 STUDY_TIMEOUT_S = 90.0  # a short study on 2 cores ends well within this
@@ -45,7 +45,7 @@ def assert_invariants(
     store), DoE rows unique by job id, every journaled (acknowledged) evaluation in
     the DoE and the final snapshot, every submitted job finished exactly once, and no
     evaluation started on a job already durable (from the workers' evaluation log;
-    with ``finished_at``, a :class:`bench.faults.JournalWatcher`'s times, the few-ms
+    with ``finished_at``, a :class:`altraj.bench.faults.JournalWatcher`'s times, the few-ms
     race of a lease given just before a pre-restart result arrived is allowed)."""
     result = audit(store_path, evaluations_log, finished_at)
     assert result.problems() == [], "\n".join(result.problems())
@@ -76,7 +76,7 @@ class FaultCluster(Cluster):
     # -- processes -------------------------------------------------------------------
 
     def configure(self, **options: Any) -> Path:
-        """Write the study's TOML (:func:`bench.faults.write_study_config` options)."""
+        """Write the study's TOML (:func:`altraj.bench.faults.write_study_config` options)."""
         return write_study_config(self.config_path, **options)
 
     def start_study(

@@ -1,7 +1,7 @@
 """A standalone Zenoh router process for the fault tests (no zenohd needed).
 
 ``python router.py ENDPOINT`` opens a router session listening on ENDPOINT with
-altraj's settings (:func:`common.session.router_transport`), prints ``READY`` and
+altraj's settings (:func:`altraj.common.session.router_transport`), prints ``READY`` and
 serves until SIGTERM/SIGINT (or a SIGKILL, which is the point).
 """
 
@@ -11,7 +11,7 @@ import signal
 import sys
 import threading
 
-from common.session import open_session, router_transport
+from altraj.common.session import open_session, router_transport
 
 
 def main() -> int:

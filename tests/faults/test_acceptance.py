@@ -9,7 +9,7 @@ import h5py
 import pytest
 from fault_cluster import FaultCluster, assert_invariants
 
-from common.processes import python_command
+from altraj.common.processes import python_command
 
 pytestmark = pytest.mark.zenoh
 
@@ -21,7 +21,7 @@ def test_altraj_run_completes_and_reports_error_vs_reference(faults: FaultCluste
     config = faults.tmp / "short.toml"
     config.write_text("[stop]\nbudget = 36\n[integrator]\nt_final_s = 40\n", encoding="utf-8")
     out = faults.tmp / "run.h5"
-    cmd = python_command("-m", "orchestrator.cli", "run", "--workers", "2", "--cost", "0.05")
+    cmd = python_command("-m", "altraj.orchestrator.cli", "run", "--workers", "2", "--cost", "0.05")
     cmd += ["--config", str(config), "--out", str(out), "--json", "--quiet"]
     proc = faults.start(cmd, "run")
     stdout, _ = proc.communicate(timeout=100)

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from fault_cluster import FaultCluster, assert_invariants
 
-from bench.faults import AuditedAdapter, journal_of
-from common.keys import StudyKeys
-from common.messages import Ack, Job, JobRequest, Result, decode, decode_job_reply
-from orchestrator.store import load_study
+from altraj.bench.faults import AuditedAdapter, journal_of
+from altraj.common.keys import StudyKeys
+from altraj.common.messages import Ack, Job, JobRequest, Result, decode, decode_job_reply
+from altraj.orchestrator.store import load_study
 
 pytestmark = pytest.mark.zenoh
 

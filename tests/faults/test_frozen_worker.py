@@ -10,7 +10,7 @@ import pytest
 from fault_cluster import FaultCluster, assert_invariants
 from zenoh_cluster import wait_for
 
-from orchestrator.store import load_study
+from altraj.orchestrator.store import load_study
 
 pytestmark = pytest.mark.zenoh
 

@@ -8,10 +8,10 @@ import pytest
 from fault_cluster import FaultCluster, assert_invariants
 from zenoh_cluster import free_endpoint
 
-from bench.faults import orchestrator_command
-from common.keys import StudyKeys
-from common.messages import Control, ControlReply, decode
-from orchestrator.store import load_study
+from altraj.bench.faults import orchestrator_command
+from altraj.common.keys import StudyKeys
+from altraj.common.messages import Control, ControlReply, decode
+from altraj.orchestrator.store import load_study
 
 pytestmark = pytest.mark.zenoh
 

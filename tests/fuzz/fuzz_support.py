@@ -14,10 +14,10 @@ import zenoh
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "zenoh"))
 from zenoh_cluster import free_endpoint
 
-from common.keys import StudyKeys
-from common.session import client_transport, open_session, router_transport
-from orchestrator.dispatcher import Dispatcher, DispatcherConfig
-from orchestrator.evaluator import EvaluationResult
+from altraj.common.keys import StudyKeys
+from altraj.common.session import client_transport, open_session, router_transport
+from altraj.orchestrator.dispatcher import Dispatcher, DispatcherConfig
+from altraj.orchestrator.evaluator import EvaluationResult
 
 KEYS = StudyKeys("fuzz")
 

@@ -14,7 +14,7 @@ from typing import Any
 
 from hypothesis import strategies as st
 
-from common.messages import (
+from altraj.common.messages import (
     Ack,
     Control,
     ControlReply,
@@ -29,7 +29,7 @@ from common.messages import (
     Status,
     WorkerStatus,
 )
-from worker.adapters.base import FailureClass
+from altraj.worker.adapters.base import FailureClass
 
 Z = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
 _JOB = Job(job_id="j0", z=Z, attempt=1, lease_id="e.1", lease_s=30.0)

@@ -1,4 +1,4 @@
-"""Fuzzing orchestrator.config: any TOML value anywhere gives a config or one ConfigError
+"""Fuzzing altraj.orchestrator.config: any TOML value anywhere gives a config or one ConfigError
 line naming a field, never another exception."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydantic import BaseModel
 
-from orchestrator.config import ConfigError, StudyConfig, load_config, parse_config
+from altraj.orchestrator.config import ConfigError, StudyConfig, load_config, parse_config
 
 SOURCE = "fuzz.toml"
 

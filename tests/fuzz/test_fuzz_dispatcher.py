@@ -13,7 +13,7 @@ from fuzz_support import KEYS, Target, ask
 from hypothesis import HealthCheck, given, settings
 from strategies import VALID, hostile_payloads
 
-from common.messages import (
+from altraj.common.messages import (
     Ack,
     Control,
     ControlReply,

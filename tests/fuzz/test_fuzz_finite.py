@@ -12,8 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from common.messages import Ack, JobRequest, Result, decode, decode_job_reply
-from worker.adapters.base import AdapterFailure, FailureClass, checked_output
+from altraj.common.messages import Ack, JobRequest, Result, decode, decode_job_reply
+from altraj.worker.adapters.base import AdapterFailure, FailureClass, checked_output
 
 ANY_FLOATS = st.floats(allow_nan=True, allow_infinity=True, width=64)
 

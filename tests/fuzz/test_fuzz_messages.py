@@ -1,4 +1,4 @@
-"""Fuzzing common.messages.decode: hostile bytes give a message or a MessageError, nothing else."""
+"""Fuzzing altraj.common.messages.decode: a message or a MessageError."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from strategies import VALID, hostile_payloads
 
-from common.messages import (
+from altraj.common.messages import (
     MAX_PAYLOAD_BYTES,
     Job,
     Message,

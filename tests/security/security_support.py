@@ -24,9 +24,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "zenoh"))
 
 from zenoh_cluster import cluster, free_endpoint  # noqa: F401  (cluster: a fixture)
 
-from common.session import TransportConfig, open_session
-from orchestrator.dispatcher import Dispatcher, DispatcherConfig
-from orchestrator.evaluator import EvaluationResult
+from altraj.common.session import TransportConfig, open_session
+from altraj.orchestrator.dispatcher import Dispatcher, DispatcherConfig
+from altraj.orchestrator.evaluator import EvaluationResult
 
 PASSWORDS = {"worker": "w-secret", "monitor": "m-secret", "operator": "o-secret"}
 CLIENT_NAMES = ("worker", "monitor", "operator")

@@ -19,8 +19,8 @@ import zenoh_cluster
 from security_support import PASSWORDS, STUDY, Pki, Served, ServeFn
 from zenoh_cluster import Cluster, wait_for
 
-from common.keys import StudyKeys
-from common.messages import (
+from altraj.common.keys import StudyKeys
+from altraj.common.messages import (
     Control,
     ControlReply,
     DispatcherStatus,
@@ -30,7 +30,7 @@ from common.messages import (
     Status,
     decode,
 )
-from common.session import (
+from altraj.common.session import (
     PASSWORD_ENV,
     AclConfig,
     AclRole,

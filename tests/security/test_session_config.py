@@ -1,4 +1,4 @@
-"""The security switches of common.session: inconsistent settings are refused in one
+"""The security switches of altraj.common.session: inconsistent settings are refused in one
 line before any socket is opened, secrets stay out of messages, the ACL is what we mean."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from security_support import Pki
 
-from common.session import (
+from altraj.common.session import (
     GRANTS,
     PASSWORD_ENV,
     AclConfig,

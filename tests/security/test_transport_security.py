@@ -13,8 +13,8 @@ import zenoh_cluster
 from security_support import PASSWORDS, STUDY, Pair, Pki, ServeFn
 from zenoh_cluster import ENV, ROOT, Cluster
 
-from common.keys import StudyKeys
-from common.session import (
+from altraj.common.keys import StudyKeys
+from altraj.common.session import (
     PASSWORD_ENV,
     AuthConfig,
     TlsConfig,
@@ -24,11 +24,11 @@ from common.session import (
     open_session,
     router_transport,
 )
-from orchestrator.monitor import query_status
+from altraj.orchestrator.monitor import query_status
 
 pytestmark = pytest.mark.zenoh
 KEYS = StudyKeys(STUDY)
-MONITOR = (sys.executable, "-m", "orchestrator.cli", "monitor", "--study", STUDY)
+MONITOR = (sys.executable, "-m", "altraj.orchestrator.cli", "monitor", "--study", STUDY)
 REFUSAL_WAIT_MS = 1500  # a refused client cannot tell refusal from absence: bound the wait
 
 

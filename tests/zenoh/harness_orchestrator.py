@@ -18,10 +18,10 @@ from collections import Counter
 
 import numpy as np
 
-from common.session import open_session, router_transport
-from orchestrator.dispatcher import Dispatcher, DispatcherConfig
-from orchestrator.evaluator import EvaluationResult
-from orchestrator.zenoh_evaluator import ZenohEvaluator
+from altraj.common.session import open_session, router_transport
+from altraj.orchestrator.dispatcher import Dispatcher, DispatcherConfig
+from altraj.orchestrator.evaluator import EvaluationResult
+from altraj.orchestrator.zenoh_evaluator import ZenohEvaluator
 
 
 def main() -> int:

@@ -14,7 +14,7 @@ pytestmark = pytest.mark.zenoh
 
 
 def _bench(*args: str, timeout: float) -> dict:
-    cmd = [sys.executable, "-P", "-m", "orchestrator.cli", "bench", *args, "--json"]
+    cmd = [sys.executable, "-P", "-m", "altraj.orchestrator.cli", "bench", *args, "--json"]
     done = subprocess.run(cmd, cwd=ROOT, env=ENV, capture_output=True, timeout=timeout, check=False)
     assert done.returncode == 0, done.stderr.decode()[-3000:]
     return json.loads(done.stdout.decode().strip().splitlines()[-1])

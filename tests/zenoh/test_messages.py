@@ -9,8 +9,8 @@ import json
 
 import pytest
 
-from common.keys import InvalidNameError, StudyKeys
-from common.messages import (
+from altraj.common.keys import InvalidNameError, StudyKeys
+from altraj.common.messages import (
     MAX_PAYLOAD_BYTES,
     Ack,
     Control,
@@ -23,7 +23,7 @@ from common.messages import (
     decode,
     decode_job_reply,
 )
-from worker.adapters.base import FailureClass
+from altraj.worker.adapters.base import FailureClass
 
 pytestmark = pytest.mark.zenoh
 

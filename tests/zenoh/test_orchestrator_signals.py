@@ -9,8 +9,8 @@ import time
 
 import pytest
 
-from common.processes import altraj_command
-from orchestrator.store import load_study
+from altraj.common.processes import altraj_command
+from altraj.orchestrator.store import load_study
 
 pytestmark = pytest.mark.zenoh
 

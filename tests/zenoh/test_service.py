@@ -12,8 +12,8 @@ import zenoh
 from zenoh_cluster import Cluster, wait_for
 from zenoh_fake_adapter import expected_y
 
-from common.keys import StudyKeys
-from common.messages import Ack, Job, JobRequest, Result, Status, decode, decode_job_reply
+from altraj.common.keys import StudyKeys
+from altraj.common.messages import Ack, Job, JobRequest, Result, Status, decode, decode_job_reply
 
 pytestmark = pytest.mark.zenoh
 KEYS = StudyKeys("s1")

@@ -25,7 +25,7 @@ def test_sigterm_while_waiting_for_the_router_exits_zero():
             sys.executable,
             "-P",
             "-m",
-            "orchestrator.cli",
+            "altraj.orchestrator.cli",
             "worker",
             "--study",
             "s",

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from common.session import client_transport, open_session
+from altraj.common.session import client_transport, open_session
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
@@ -65,7 +65,15 @@ class Cluster:
     def start_worker(
         self, worker_id: str, *args: str, study: str = "s1"
     ) -> subprocess.Popen[bytes]:
-        cmd = [sys.executable, "-m", "worker.service", "--study", study, "--connect", self.endpoint]
+        cmd = [
+            sys.executable,
+            "-m",
+            "altraj.worker.service",
+            "--study",
+            study,
+            "--connect",
+            self.endpoint,
+        ]
         cmd += ["--adapter", FAKE_ADAPTER, "--id", worker_id, "-v", *args]
         return self._spawn(cmd, worker_id)
 

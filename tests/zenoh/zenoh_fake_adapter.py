@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from worker.adapters.base import AdapterFailure, FailureClass
+from altraj.worker.adapters.base import AdapterFailure, FailureClass
 
 
 def expected_y(z: NDArray[np.float64]) -> NDArray[np.float64]:

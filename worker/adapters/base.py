@@ -17,7 +17,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from common.domain import N_Y, Y_NAMES
+from altraj.common.domain import N_Y, Y_NAMES
 
 
 class FailureClass(StrEnum):

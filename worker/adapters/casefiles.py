@@ -23,7 +23,7 @@ from string import Template
 import numpy as np
 from numpy.typing import NDArray
 
-from common.domain import N_Y, N_Z, Y_NAMES, Z_NAMES
+from altraj.common.domain import N_Y, N_Z, Y_NAMES, Z_NAMES
 
 #: Placeholders a template, a command argument or an environment value may use.
 TEMPLATE_FIELDS: tuple[str, ...] = (

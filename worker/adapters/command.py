@@ -33,12 +33,12 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import Field, model_validator
 
-from common.domain import N_Z
-from worker.adapters import casefiles
-from worker.adapters.base import AdapterFailure, FailureClass
-from worker.adapters.options import AdapterOptions, FileOptions, config_error, parse_options
-from worker.adapters.outputs import compile_pattern, parser_for, read_y
-from worker.adapters.process import Completed, run_in_group, tail_lines
+from altraj.common.domain import N_Z
+from altraj.worker.adapters import casefiles
+from altraj.worker.adapters.base import AdapterFailure, FailureClass
+from altraj.worker.adapters.options import AdapterOptions, FileOptions, config_error, parse_options
+from altraj.worker.adapters.outputs import compile_pattern, parser_for, read_y
+from altraj.worker.adapters.process import Completed, run_in_group, tail_lines
 
 NAME = "command"
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from worker.adapters.registry import available_adapters
+from altraj.worker.adapters.registry import available_adapters
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

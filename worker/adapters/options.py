@@ -12,7 +12,7 @@ from typing import Any, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from common.errors import UserError
+from altraj.common.errors import UserError
 
 
 class AdapterConfigError(UserError, ValueError):

@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from common.domain import Y_NAMES
-from worker.adapters.base import AdapterFailure, FailureClass, checked_output
+from altraj.common.domain import Y_NAMES
+from altraj.worker.adapters.base import AdapterFailure, FailureClass, checked_output
 
 _SEPARATORS = re.compile(r"[\s=:,]+")
 

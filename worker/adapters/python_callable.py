@@ -31,8 +31,8 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import Field
 
-from worker.adapters.base import AdapterFailure, FailureClass, checked_output
-from worker.adapters.options import FileOptions, config_error, parse_options
+from altraj.worker.adapters.base import AdapterFailure, FailureClass, checked_output
+from altraj.worker.adapters.options import FileOptions, config_error, parse_options
 
 NAME = "python"
 _TRACEBACK_LINES = 50

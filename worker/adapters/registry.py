@@ -9,15 +9,15 @@ from importlib import import_module
 from importlib.metadata import entry_points
 from typing import Any
 
-from worker.adapters.base import Adapter
+from altraj.worker.adapters.base import Adapter
 
 ENTRY_POINT_GROUP = "altraj.adapters"
 
 # name -> "module:factory"; imported lazily so that listing adapters stays cheap.
 BUILTIN_ADAPTERS: dict[str, str] = {
-    "representative": "worker.adapters.representative:make_adapter",
-    "command": "worker.adapters.command:make_adapter",
-    "python": "worker.adapters.python_callable:make_adapter",
+    "representative": "altraj.worker.adapters.representative:make_adapter",
+    "command": "altraj.worker.adapters.command:make_adapter",
+    "python": "altraj.worker.adapters.python_callable:make_adapter",
 }
 
 

@@ -12,9 +12,9 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import Field
 
-from worker.adapters.base import Adapter, AdapterFailure, FailureClass, checked_output
-from worker.adapters.options import AdapterOptions, parse_options
-from worker.models.representative import RepresentativeModel
+from altraj.worker.adapters.base import Adapter, AdapterFailure, FailureClass, checked_output
+from altraj.worker.adapters.options import AdapterOptions, parse_options
+from altraj.worker.models.representative import RepresentativeModel
 
 NAME = "representative"
 
@@ -27,7 +27,7 @@ class RepresentativeOptions(AdapterOptions):
 
 class RepresentativeAdapter:
     """Evaluates :class:`RepresentativeModel` at one point; an out-of-domain point
-    (:class:`common.domain.OutOfDomainError`) is a permanent failure."""
+    (:class:`altraj.common.domain.OutOfDomainError`) is a permanent failure."""
 
     name = NAME
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from common.atmosphere import GAMMA
+from altraj.common.atmosphere import GAMMA
 
 SQRT3 = math.sqrt(3.0)
 EPS = 2.220446049250313e-16  # double-precision machine epsilon

@@ -1,7 +1,7 @@
 """The representative aero-propulsive model: a 2-D nose-to-tail scramjet vehicle.
 
 z = (h [m], M [-], alpha [deg], delta [deg], far [-], m_prop [kg]) ->
-y = (CD, CL, Cm, mdot_air [kg/s]) in :mod:`common.domain` order (MODEL.md).
+y = (CD, CL, Cm, mdot_air [kg/s]) in :mod:`altraj.common.domain` order (MODEL.md).
 
 In the spirit of Bolender & Doman (J. Spacecraft Rockets 44(2), 2007) [BD07]:
 
@@ -21,7 +21,7 @@ In the spirit of Bolender & Doman (J. Spacecraft Rockets 44(2), 2007) [BD07]:
 * elevator: all-moving flat plate in the free stream, shock-expansion on both sides.
 
 Forces are summed in the body frame (x aft along the engine axis, z up, origin at the
-nose; see :mod:`worker.models.vehicle`), then projected on wind axes. CD is the net
+nose; see :mod:`altraj.worker.models.vehicle`), then projected on wind axes. CD is the net
 drag-minus-thrust along the velocity, CL the net force normal to it, Cm the nose-up
 moment about the centre of gravity x_cg(m_prop); on q S and q S c. Omitted: spillage
 (additive) drag, internal and plume-wetted friction, real-gas effects.
@@ -37,10 +37,10 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from common.atmosphere import GAMMA, R_AIR, atmosphere
-from common.domain import IDX_CM, N_Y, N_Z, Z_NAMES, Domain, OutOfDomainError
-from worker.models import gasdynamics as gd
-from worker.models.vehicle import VEHICLE, VehicleConstants
+from altraj.common.atmosphere import GAMMA, R_AIR, atmosphere
+from altraj.common.domain import IDX_CM, N_Y, N_Z, Z_NAMES, Domain, OutOfDomainError
+from altraj.worker.models import gasdynamics as gd
+from altraj.worker.models.vehicle import VEHICLE, VehicleConstants
 
 CP_AIR = GAMMA * R_AIR / (GAMMA - 1.0)  # specific heat at constant pressure [J/(kg K)]
 CHOKE_KNEE = 0.85  # Tt/Tt* above which the heat addition bends smoothly towards 1 [-]
@@ -309,10 +309,10 @@ def ramp_shock_from_pressure_ratio(mach: float, pressure_ratio: float) -> gd.Sho
     """The forebody-ramp shock state with a given p2/p1 (e.g. from CFD) at free-stream Mach.
 
     Its wave angle inverts the normal-shock pressure jump
-    (:func:`~worker.models.gasdynamics.wave_angle_from_pressure_ratio`, [NACA1135]), and
+    (:func:`~altraj.worker.models.gasdynamics.wave_angle_from_pressure_ratio`, [NACA1135]), and
     the rest of the state follows from that angle (Rankine-Hugoniot,
-    :func:`~worker.models.gasdynamics.shock_state_from_wave_angle`); with the theory's
-    own p2/p1 this is :func:`~worker.models.gasdynamics.oblique_shock` to rounding.
+    :func:`~altraj.worker.models.gasdynamics.shock_state_from_wave_angle`); with the theory's
+    own p2/p1 this is :func:`~altraj.worker.models.gasdynamics.oblique_shock` to rounding.
     """
     beta = gd.wave_angle_from_pressure_ratio(mach, pressure_ratio)
     return gd.shock_state_from_wave_angle(mach, beta)
@@ -404,7 +404,7 @@ def _sum(loads: list[Load]) -> Load:
 
 
 class RepresentativeModel:
-    """The exact model of the example study, as an :class:`orchestrator.core.aero.AeroProvider`.
+    """The exact model of the example study, an ``AeroProvider``.
 
     ``cost_s`` [s] is an artificial cost slept once per evaluated point, so that
     wall-clock studies (pool size, asynchronous infill) mean something.
@@ -514,6 +514,6 @@ def evaluate_point(
     z: NDArray[np.float64] | tuple[float, ...], *, ramp_pressure_ratio: float | None = None
 ) -> NDArray[np.float64]:
     """z (6,) -> y (4,) with the default vehicle and no artificial cost; raises
-    :class:`common.domain.OutOfDomainError` outside the domain. ``ramp_pressure_ratio``:
+    :class:`altraj.common.domain.OutOfDomainError` outside the domain. ``ramp_pressure_ratio``:
     see :meth:`RepresentativeModel.evaluate_point`."""
     return _DEFAULT_MODEL.evaluate_point(z, ramp_pressure_ratio=ramp_pressure_ratio)

@@ -28,10 +28,10 @@ from altraj.common.domain import IDX_H, IDX_MACH
 from altraj.orchestrator.config import StudyConfig, parse_config
 from altraj.orchestrator.core.metrics import resample_held
 from altraj.orchestrator.evaluator import LocalEvaluator
-from altraj.orchestrator.reference import compute_reference
+from altraj.orchestrator.reference import compute_reference, exact_model
+from altraj.orchestrator.scenarios import load_scenario, scenario_names
 from altraj.orchestrator.store import TrajectoryArrays
 from altraj.orchestrator.study import Study
-from altraj.worker.models.representative import evaluate_point
 
 SCENARIOS: dict[str, dict[str, Any]] = {
     "default": {},
@@ -78,7 +78,12 @@ class StudyRows:
 
 
 def scenario_config(name: str, seed: int, samples: int, budget: int) -> StudyConfig:
-    data = json.loads(json.dumps(SCENARIOS[name]))
+    """A scenario of this benchmark, or a shipped one (``altraj scenarios``), with the
+    seed, band samples and budget rule of this benchmark."""
+    if name in SCENARIOS:
+        data = json.loads(json.dumps(SCENARIOS[name]))
+    else:
+        data = load_scenario(name).model_dump(mode="json")
     data.setdefault("infill", {})["seed"] = seed
     data["stop"] = {"rule": "budget", "budget": budget, "band_samples": samples}
     return parse_config(data, f"scenario {name}")
@@ -117,7 +122,12 @@ def run_study(
         )
 
     start = time.perf_counter()
-    study = Study(cfg, LocalEvaluator(evaluate_point), reference=reference, on_progress=on_progress)
+    study = Study(
+        cfg,
+        LocalEvaluator(exact_model(cfg).evaluate_point),
+        reference=reference,
+        on_progress=on_progress,
+    )
     holder["study"] = study
     study.run()
     result.wall_s = time.perf_counter() - start
@@ -222,7 +232,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=int, default=5, help="initial DoEs per scenario")
     parser.add_argument("--first-seed", type=int, default=0, help="seeds first..first+seeds-1")
     parser.add_argument(
-        "--scenarios", default="default,short", help=f"comma-separated, of {sorted(SCENARIOS)}"
+        "--scenarios",
+        default="default,short",
+        help=f"comma-separated, of {sorted(SCENARIOS)} or the shipped ones (altraj scenarios)",
     )
     parser.add_argument("--samples", type=int, default=16, help="sample trajectories M")
     parser.add_argument("--budget", type=int, default=100, help="exact calls per study")
@@ -249,7 +261,7 @@ def load_studies(paths: list[Path]) -> list[StudyRows]:
 
 def run(args: argparse.Namespace) -> int:
     names = [n.strip() for n in args.scenarios.split(",") if n.strip()]
-    unknown = [n for n in names if n not in SCENARIOS]
+    unknown = [n for n in names if n not in SCENARIOS and n not in scenario_names()]
     if unknown:
         raise SystemExit(f"unknown scenario(s) {unknown}; known: {sorted(SCENARIOS)}")
     studies = [] if args.merge is None else load_studies(args.merge)

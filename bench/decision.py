@@ -36,7 +36,8 @@ from altraj.bench.timing import (
     result_and_median_s,
     timed,
 )
-from altraj.orchestrator.config import StudyConfig, load_config, parse_config
+from altraj.orchestrator.commands.common_args import add_config_argument, config_from_args
+from altraj.orchestrator.config import StudyConfig, parse_config
 
 if TYPE_CHECKING:
     from altraj.orchestrator.core.gp import GPBank
@@ -49,7 +50,7 @@ TARGET_N, TARGET_S = 250, 0.5
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", metavar="FILE", help="study TOML (default: example ascent)")
+    add_config_argument(parser)
     parser.add_argument("--sizes", default="50,100,250,500", help="comma-separated DoE sizes")
     parser.add_argument("--repeats", type=int, default=5, help="repeats per part (median)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the study's initial DoE")
@@ -77,13 +78,15 @@ class Doe:
 def _study_doe(config: StudyConfig, n: int, seed: int) -> tuple[NDArray, NDArray, str]:
     """The successful (z, y) of a gp study with the budget rule to n calls, and its stop."""
     from altraj.orchestrator.evaluator import LocalEvaluator
+    from altraj.orchestrator.reference import exact_model
     from altraj.orchestrator.study import Study
-    from altraj.worker.models.representative import evaluate_point
 
     data = config.model_dump(mode="json")
     data["infill"].update(strategy="gp", seed=seed)
     data["stop"].update(rule="budget", budget=n)
-    study = Study(parse_config(data, "decision study"), LocalEvaluator(evaluate_point))
+    study = Study(
+        parse_config(data, "decision study"), LocalEvaluator(exact_model(config).evaluate_point)
+    )
     summary = study.run()
     z, y = study.record.ok_arrays()
     return np.asarray(z, float), np.asarray(y, float), summary.stop_reason
@@ -91,8 +94,7 @@ def _study_doe(config: StudyConfig, n: int, seed: int) -> tuple[NDArray, NDArray
 
 def _near_reference(config: StudyConfig, k: int, seed: int) -> tuple[NDArray, NDArray]:
     """k exact evaluations at random points near the reference trajectory."""
-    from altraj.orchestrator.reference import compute_reference
-    from altraj.worker.models.representative import evaluate_point
+    from altraj.orchestrator.reference import compute_reference, exact_model
 
     ref = compute_reference(config).trajectory
     domain = config.domain.to_domain()
@@ -101,7 +103,8 @@ def _near_reference(config: StudyConfig, k: int, seed: int) -> tuple[NDArray, ND
     z_ref = np.column_stack([np.interp(times, ref.t, col) for col in ref.z.T])
     u = domain.to_unit(z_ref) + rng.normal(0.0, TOP_UP_SIGMA, z_ref.shape)
     z = domain.from_unit(np.clip(u, 0.0, 1.0))
-    return z, np.array([evaluate_point(row) for row in z])
+    model = exact_model(config)
+    return z, np.array([model.evaluate_point(row) for row in z])
 
 
 def realistic_doe(config: StudyConfig, n: int, seed: int = 0) -> Doe:
@@ -264,7 +267,7 @@ def parse_sizes(text: str) -> list[int]:
 
 
 def run(args: argparse.Namespace) -> int:
-    config = load_config(args.config)
+    config = config_from_args(args)
     sizes = parse_sizes(args.sizes)
     progress(f"building a realistic DoE of {max(sizes)} points (gp study + top-up)")
     doe = realistic_doe(config, max(sizes), args.seed)

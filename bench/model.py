@@ -29,7 +29,8 @@ from altraj.bench.timing import (
     median_us_per_item,
     progress,
 )
-from altraj.orchestrator.config import StudyConfig, load_config
+from altraj.orchestrator.commands.common_args import add_config_argument, config_from_args
+from altraj.orchestrator.config import StudyConfig
 
 if TYPE_CHECKING:
     from altraj.orchestrator.core.aero import AeroProvider
@@ -39,7 +40,7 @@ GP_SIZE = 250
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", metavar="FILE", help="study TOML (default: example ascent)")
+    add_config_argument(parser)
     parser.add_argument("--repeats", type=int, default=7, help="sweeps per figure (median)")
     parser.add_argument(
         "--gp-size", type=int, default=GP_SIZE, help="DoE size of the timed GP bank"
@@ -133,20 +134,21 @@ def measure(
 ) -> tuple[ReferenceCost, list[Timing]]:
     """Every figure of this benchmark."""
     from altraj.common.atmosphere import atmosphere
-    from altraj.worker.models.representative import RepresentativeModel, evaluate_point
+    from altraj.orchestrator.reference import exact_model
 
     progress("integrating the reference")
     cost, reference = reference_cost(config, repeats)
     progress("timing the exact model, the RHS and the atmosphere")
+    model = exact_model(config)
     points = list(reference.z)
     altitudes = reference.z[:, 0].tolist()
     timings = [
         Timing(
             "exact call (evaluate_point)",
-            median_us_per_item(evaluate_point, points, repeats),
+            median_us_per_item(model.evaluate_point, points, repeats),
             len(points),
         ),
-        rhs_timing("trimmed RHS, exact model", config, RepresentativeModel(), reference, repeats),
+        rhs_timing("trimmed RHS, exact model", config, model, reference, repeats),
         Timing(
             "atmosphere, scalar", median_us_per_item(atmosphere, altitudes, repeats), len(altitudes)
         ),
@@ -175,7 +177,7 @@ def tables(cost: ReferenceCost, timings: list[Timing]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    config = load_config(args.config)
+    config = config_from_args(args)
     cost, timings = measure(config, args.repeats, args.gp_size)
     info = machine()
     if args.json:

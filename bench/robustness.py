@@ -36,7 +36,8 @@ from typing import Any
 import numpy as np
 
 from altraj.bench.timing import format_table, machine, machine_line, progress
-from altraj.orchestrator.config import StudyConfig, load_config, parse_config
+from altraj.orchestrator.commands.common_args import add_config_argument, config_from_args
+from altraj.orchestrator.config import StudyConfig, parse_config
 from altraj.orchestrator.store import TrajectoryArrays
 
 CURVE_STRATEGIES = ("gp", "random", "none")
@@ -46,7 +47,7 @@ DEFAULT_CHECKPOINTS = "20,30,40,50,75,100,150,200,250"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", metavar="FILE", help="study TOML (default: example ascent)")
+    add_config_argument(parser)
     parser.add_argument("--reps", type=int, default=20, help="seeds (initial DoEs)")
     parser.add_argument("--budget", type=int, default=250, help="exact calls per gp/random run")
     parser.add_argument(
@@ -83,12 +84,14 @@ def task_config(base: StudyConfig, strategy: str, seed: int, rule: str, budget: 
 def _study_points(config: StudyConfig, reference: TrajectoryArrays) -> tuple[list[dict], Any]:
     """Run one in-process study; (its curve: calls and errors per iteration, the summary)."""
     from altraj.orchestrator.evaluator import LocalEvaluator
+    from altraj.orchestrator.reference import exact_model
     from altraj.orchestrator.study import Study
-    from altraj.worker.models.representative import evaluate_point
 
     study = Study(
         config,
-        LocalEvaluator(evaluate_point, max_attempts=config.failures.max_attempts),
+        LocalEvaluator(
+            exact_model(config).evaluate_point, max_attempts=config.failures.max_attempts
+        ),
         reference=reference,
     )
     summary = study.run()
@@ -325,7 +328,7 @@ def run(args: argparse.Namespace) -> int:
     checkpoints = parse_checkpoints(args.checkpoints)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    config = load_config(args.config)
+    config = config_from_args(args)
     reference = cached_reference(config, out)
     counts = reference_counts(reference)
     tasks = make_tasks(args.reps, args.budget, checkpoints)

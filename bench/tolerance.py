@@ -14,6 +14,7 @@ import json
 
 import numpy as np
 
+from altraj.orchestrator.commands.common_args import add_config_argument, config_from_args
 from altraj.orchestrator.config import StudyConfig, parse_config
 from altraj.orchestrator.reference import compute_reference
 
@@ -21,6 +22,7 @@ CHANGE_LIMIT_PCT = 0.01
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_config_argument(parser)
     parser.add_argument("--rtol-max", type=float, default=1.28e-2, help="loosest rtol tried")
     parser.add_argument("--halvings", type=int, default=10, help="how many times to halve it")
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
@@ -36,7 +38,7 @@ def scaled(config: StudyConfig, rtol: float) -> StudyConfig:
 
 
 def run(args: argparse.Namespace) -> int:
-    base = StudyConfig()
+    base = config_from_args(args)
     rows, previous = [], None
     for k in range(args.halvings + 1):
         rtol = args.rtol_max / 2**k

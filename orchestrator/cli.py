@@ -29,6 +29,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "reference": ("altraj.orchestrator.commands.reference", "direct RK45 with the exact model"),
     "study": ("altraj.orchestrator.commands.study", "one in-process active-learning study"),
     "report": ("altraj.orchestrator.commands.report", "figures and a summary page of a study"),
+    "scenarios": (
+        "altraj.orchestrator.commands.scenarios",
+        "list the shipped benchmark scenarios (--scenario NAME)",
+    ),
     "adapters": ("altraj.worker.adapters.listing", "list built-in and plugin adapters"),
     "bench": ("altraj.bench.cli", "benchmarks (model, decision, robustness, dispatch, speedup)"),
 }

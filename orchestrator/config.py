@@ -11,13 +11,13 @@ from __future__ import annotations
 import tomllib
 from itertools import pairwise
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from altraj.common.domain import Domain
 from altraj.common.errors import UserError
-from altraj.worker.models.vehicle import VEHICLE
+from altraj.common.vehicle import VEHICLE, Vehicle
 
 
 class ConfigError(UserError, ValueError):
@@ -38,11 +38,20 @@ def _check_table(times: list[float], values: list[float], name: str) -> None:
 
 
 class VehicleConfig(_Section):
-    """Mass properties and reference area the dynamics need (the aero code has the rest)."""
+    """The vehicle's masses, tank, reference quantities and c.g. law: the fields of
+    :data:`altraj.common.vehicle.CONFIGURABLE`, defaults from the built-in demonstrator.
+    The dynamics use them, and so does the exact model (:meth:`to_vehicle`)."""
 
     dry_mass_kg: float = Field(VEHICLE.dry_mass_kg, gt=0)
     propellant_mass_kg: float = Field(VEHICLE.propellant_mass_kg, gt=0, description="full tank")
     reference_area_m2: float = Field(VEHICLE.reference_area_m2, gt=0)
+    mean_chord_m: float = Field(VEHICLE.mean_chord_m, gt=0, description="Cm reference length")
+    dry_cg_x_fraction: float = Field(VEHICLE.dry_cg_x_fraction, description="dry c.g. / length")
+    tank_x_fraction: float = Field(VEHICLE.tank_x_fraction, description="tank centroid / length")
+
+    def to_vehicle(self) -> Vehicle:
+        """The full vehicle definition with these values."""
+        return VEHICLE.with_overrides(self.model_dump())
 
 
 class InitialState(_Section):
@@ -102,7 +111,9 @@ class DomainConfig(_Section):
     alpha_deg: tuple[float, float] = (-4.0, 10.0)
     delta_deg: tuple[float, float] = (-20.0, 20.0)
     far: tuple[float, float] = (0.0, 0.04)
-    propellant_kg: tuple[float, float] = (0.0, VEHICLE.propellant_mass_kg)
+    propellant_kg: tuple[float, float] = Field(
+        (0.0, VEHICLE.propellant_mass_kg), description="default: empty to the vehicle's full tank"
+    )
 
     def to_domain(self) -> Domain:
         pairs = (
@@ -131,10 +142,15 @@ class PriorCorridor(_Section):
     times_s: list[float] = [0.0, 120.0]
     altitude_m: list[float] = [22_000.0, 30_000.0]
     mach: list[float] = [5.0, 8.0]
-    propellant_kg: list[float] = [VEHICLE.propellant_mass_kg, 0.6 * VEHICLE.propellant_mass_kg]
+    propellant_kg: list[float] = Field(
+        [VEHICLE.propellant_mass_kg, 0.6 * VEHICLE.propellant_mass_kg],
+        description="default: a full tank to 60 % of it",
+    )
     half_width_altitude_m: float = Field(3000.0, gt=0)
     half_width_mach: float = Field(0.5, gt=0)
-    half_width_propellant_kg: float = Field(0.25 * VEHICLE.propellant_mass_kg, gt=0)
+    half_width_propellant_kg: float = Field(
+        0.25 * VEHICLE.propellant_mass_kg, gt=0, description="default: a quarter of the tank"
+    )
 
     @model_validator(mode="after")
     def _tables(self) -> PriorCorridor:
@@ -217,9 +233,39 @@ class StopConfig(_Section):
         return self
 
 
+def _tank_defaults(data: Any) -> Any:
+    """Fill the defaults that follow the vehicle's tank (the domain's m_prop range, the
+    prior's propellant table and half-width) when the data leaves them out."""
+    if not isinstance(data, dict):
+        return data
+    vehicle = data.get("vehicle", {})
+    if isinstance(vehicle, VehicleConfig):
+        vehicle = vehicle.model_dump()
+    tank = vehicle.get("propellant_mass_kg") if isinstance(vehicle, dict) else None
+    if not isinstance(tank, int | float) or isinstance(tank, bool) or not tank > 0:
+        return data  # the default tank, or a bad value the validation will name
+    data = dict(data)
+    for section, defaults in (
+        ("domain", {"propellant_kg": (0.0, tank)}),
+        ("prior", {"propellant_kg": [tank, 0.6 * tank], "half_width_propellant_kg": 0.25 * tank}),
+    ):
+        given = data.get(section, {})
+        if isinstance(given, dict):
+            data[section] = {**defaults, **given}
+    return data
+
+
+class ScenarioInfo(_Section):
+    """What a scenario is (shown by ``altraj scenarios``); no effect on the study."""
+
+    name: str = "example-ascent"
+    description: str = "Mach 5 at 22 km to Mach 8.3 at 31.5 km in 120 s (the quick start)"
+
+
 class StudyConfig(_Section):
     """The whole study; every section defaults to the example ascent."""
 
+    scenario: ScenarioInfo = ScenarioInfo()
     vehicle: VehicleConfig = VehicleConfig()
     initial: InitialState = InitialState()
     control: ControlLaw = ControlLaw()
@@ -230,6 +276,8 @@ class StudyConfig(_Section):
     infill: InfillConfig = InfillConfig()
     failures: FailureConfig = FailureConfig()
     stop: StopConfig = StopConfig()
+
+    _tank = model_validator(mode="before")(_tank_defaults)
 
     @model_validator(mode="after")
     def _inside_domain(self) -> StudyConfig:

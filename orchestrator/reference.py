@@ -17,6 +17,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from altraj.common.domain import OutOfDomainError
 from altraj.common.errors import UserError
 from altraj.orchestrator.config import StudyConfig
 from altraj.orchestrator.core.aero import CountingProvider
@@ -51,11 +52,19 @@ def as_arrays(traj: Trajectory) -> TrajectoryArrays:
     return TrajectoryArrays(t=traj.t, states=traj.states, z=traj.z)
 
 
+def exact_model(config: StudyConfig, cost_s: float = 0.0) -> RepresentativeModel:
+    """The representative model of the scenario's vehicle (``[vehicle]``)."""
+    return RepresentativeModel(config.vehicle.to_vehicle(), cost_s=cost_s)
+
+
 def compute_reference(config: StudyConfig, cost_s: float = 0.0) -> ReferenceRun:
-    """Integrate the scenario with the exact representative model."""
-    provider = CountingProvider(RepresentativeModel(cost_s=cost_s))
+    """Integrate the scenario with the exact representative model of its vehicle."""
+    provider = CountingProvider(exact_model(config, cost_s))
     start = time.perf_counter()
-    traj = integrate_trajectory(config, provider)
+    try:
+        traj = integrate_trajectory(config, provider)
+    except OutOfDomainError as exc:  # e.g. a [domain] wider than the model's
+        raise ReferenceError(f"the exact model refused a point: {exc}") from None
     wall = time.perf_counter() - start
     if traj.status == "no_trim":
         raise ReferenceError(f"the exact trajectory cannot be trimmed: {traj.message}")

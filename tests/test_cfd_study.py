@@ -31,11 +31,11 @@ from typing import Any
 import numpy as np
 import pytest
 
+from altraj.common.vehicle import VEHICLE
 from altraj.orchestrator.config import load_config
 from altraj.orchestrator.store import DoeRow, load_study
 from altraj.worker.models import gasdynamics as gd
 from altraj.worker.models.representative import RepresentativeModel
-from altraj.worker.models.vehicle import VEHICLE
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "openfoam"

@@ -20,11 +20,11 @@ from typing import Any
 import numpy as np
 import pytest
 
+from altraj.common.vehicle import VEHICLE
 from altraj.worker.adapters.base import AdapterFailure
 from altraj.worker.adapters.registry import load_adapter
 from altraj.worker.models import gasdynamics as gd
 from altraj.worker.models.representative import RepresentativeModel
-from altraj.worker.models.vehicle import VEHICLE
 
 EXAMPLE = Path(__file__).parents[1] / "examples" / "openfoam"
 # (h, M, alpha, delta, far, m_prop): the tutorial's Mach 5 / 15 deg wedge, mid-corridor,

@@ -11,10 +11,10 @@ from scipy.optimize import brentq
 
 from altraj.common.atmosphere import G0, GAMMA, LAYER_H_M, atmosphere, geopotential_altitude
 from altraj.common.domain import IDX_CD, IDX_CL, IDX_CM, IDX_MDOT, N_Y, Z_NAMES, OutOfDomainError
+from altraj.common.vehicle import VEHICLE
 from altraj.orchestrator.core.aero import AeroProvider
 from altraj.worker.models import gasdynamics as gd
 from altraj.worker.models.representative import RepresentativeModel, evaluate_point, model_domain
-from altraj.worker.models.vehicle import VEHICLE
 
 CAP = VEHICLE.propellant_mass_kg
 # (h [m], M) along the example ascent's corridor, 22 km / M5 to 30 km / M8

@@ -5,7 +5,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from altraj.orchestrator.commands.common_args import add_config_argument, print_json
+from altraj.orchestrator.commands.common_args import (
+    add_config_argument,
+    config_from_args,
+    print_json,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -16,10 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from altraj.orchestrator.config import load_config
     from altraj.orchestrator.reference import compute_reference, save_reference, state_summary
 
-    config = load_config(args.config)
+    config = config_from_args(args)
     ref = compute_reference(config)
     traj = ref.trajectory
     summary = {

@@ -18,7 +18,11 @@ import time
 from altraj.common.errors import UserError
 from altraj.common.logs import add_logging_arguments, configure_logging
 from altraj.common.processes import altraj_command, spawn, stop_processes
-from altraj.orchestrator.commands.common_args import add_config_argument, print_json
+from altraj.orchestrator.commands.common_args import (
+    add_config_argument,
+    config_from_args,
+    print_json,
+)
 from altraj.orchestrator.commands.study import (
     add_force_argument,
     add_study_overrides,
@@ -94,7 +98,6 @@ def stop_workers(workers: list[subprocess.Popen]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from altraj.common.session import router_transport
-    from altraj.orchestrator.config import load_config
     from altraj.orchestrator.dispatcher import DispatcherConfig
     from altraj.orchestrator.reference import cached_reference
     from altraj.orchestrator.service import open_store, serve_study
@@ -104,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.cost >= 0:
         raise UserError(f"--cost must be >= 0 seconds, got {args.cost}")
     configure_logging(args)
-    config = apply_overrides(load_config(args.config), args)
+    config = apply_overrides(config_from_args(args), args)
     out = fresh_default("altraj-run") if args.out is None else writable_store(args.out, args.force)
     reference = cached_reference(config, cache_dir(str(out)))
     store = open_store(out, config, args.study, resume=False)

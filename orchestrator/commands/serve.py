@@ -8,7 +8,11 @@ from pathlib import Path
 from altraj.common.errors import UserError
 from altraj.common.logs import add_logging_arguments, configure_logging
 from altraj.common.session import add_transport_arguments, transport_from_args
-from altraj.orchestrator.commands.common_args import add_config_argument, print_json
+from altraj.orchestrator.commands.common_args import (
+    add_config_argument,
+    config_from_args,
+    print_json,
+)
 from altraj.orchestrator.commands.study import (
     add_study_overrides,
     apply_overrides,
@@ -74,7 +78,6 @@ def resolve_reference(
 
 
 def run(args: argparse.Namespace) -> int:
-    from altraj.orchestrator.config import load_config
     from altraj.orchestrator.dispatcher import DispatcherConfig
     from altraj.orchestrator.service import open_store, serve_study
 
@@ -92,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
 
         config = resumed_config(args, load_study(out).config_json, str(out))
     else:
-        config = apply_overrides(load_config(args.config), args)
+        config = apply_overrides(config_from_args(args), args)
     store = open_store(out, config, args.study, args.resume)
     try:
         summary = serve_study(

@@ -12,8 +12,12 @@ from pathlib import Path
 from typing import Any
 
 from altraj.common.errors import UserError
-from altraj.orchestrator.commands.common_args import add_config_argument, print_json
-from altraj.orchestrator.config import StudyConfig, load_config, parse_config
+from altraj.orchestrator.commands.common_args import (
+    add_config_argument,
+    config_from_args,
+    print_json,
+)
+from altraj.orchestrator.config import StudyConfig, parse_config
 from altraj.orchestrator.study import StudySummary
 
 
@@ -60,9 +64,12 @@ def apply_overrides(config: StudyConfig, args: argparse.Namespace) -> StudyConfi
 
 def resumed_config(args: argparse.Namespace, config_json: str, source: str) -> StudyConfig:
     """A resumed study's stored config with the command-line overrides (e.g. a larger
-    ``--budget`` to extend a study that stopped on its budget); ``--config`` is refused."""
-    if args.config:
-        raise UserError("--config cannot be combined with --resume: a study keeps its config")
+    ``--budget`` to extend a study that stopped on its budget); ``--config`` and
+    ``--scenario`` are refused."""
+    if args.config or getattr(args, "scenario", None):
+        raise UserError(
+            "--config/--scenario cannot be combined with --resume: a study keeps its config"
+        )
     stored = parse_config(json.loads(config_json), source)
     strategy = stored.infill.strategy
     if getattr(args, "strategy", None) not in (None, strategy):
@@ -124,10 +131,9 @@ def progress_printer(event: dict[str, Any]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from altraj.orchestrator.evaluator import LocalEvaluator
-    from altraj.orchestrator.reference import cached_reference, load_reference
+    from altraj.orchestrator.reference import cached_reference, exact_model, load_reference
     from altraj.orchestrator.store import StudyStore
     from altraj.orchestrator.study import Study, new_record
-    from altraj.worker.models.representative import evaluate_point
 
     if args.resume:
         if not args.out:
@@ -135,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
         store = StudyStore.resume(args.out)
         config = resumed_config(args, store.record.config_json, args.out)
     else:
-        config = apply_overrides(load_config(args.config), args)
+        config = apply_overrides(config_from_args(args), args)
         store = (
             StudyStore.create(writable_store(args.out, args.force), new_record(config))
             if args.out
@@ -148,7 +154,9 @@ def run(args: argparse.Namespace) -> int:
     )
     study = Study(
         config,
-        LocalEvaluator(evaluate_point, max_attempts=config.failures.max_attempts),
+        LocalEvaluator(
+            exact_model(config).evaluate_point, max_attempts=config.failures.max_attempts
+        ),
         store=store,
         reference=reference,
         on_progress=None if args.quiet else progress_printer,

@@ -21,7 +21,7 @@ In the spirit of Bolender & Doman (J. Spacecraft Rockets 44(2), 2007) [BD07]:
 * elevator: all-moving flat plate in the free stream, shock-expansion on both sides.
 
 Forces are summed in the body frame (x aft along the engine axis, z up, origin at the
-nose; see :mod:`altraj.worker.models.vehicle`), then projected on wind axes. CD is the net
+nose; see :mod:`altraj.common.vehicle`), then projected on wind axes. CD is the net
 drag-minus-thrust along the velocity, CL the net force normal to it, Cm the nose-up
 moment about the centre of gravity x_cg(m_prop); on q S and q S c. Omitted: spillage
 (additive) drag, internal and plume-wetted friction, real-gas effects.
@@ -39,8 +39,8 @@ from numpy.typing import NDArray
 
 from altraj.common.atmosphere import GAMMA, R_AIR, atmosphere
 from altraj.common.domain import IDX_CM, N_Y, N_Z, Z_NAMES, Domain, OutOfDomainError
+from altraj.common.vehicle import VEHICLE, Vehicle
 from altraj.worker.models import gasdynamics as gd
-from altraj.worker.models.vehicle import VEHICLE, VehicleConstants
 
 CP_AIR = GAMMA * R_AIR / (GAMMA - 1.0)  # specific heat at constant pressure [J/(kg K)]
 CHOKE_KNEE = 0.85  # Tt/Tt* above which the heat addition bends smoothly towards 1 [-]
@@ -51,7 +51,7 @@ _LOWER = (15_000.0, 4.0, -4.0, -20.0, 0.0, 0.0)
 _UPPER_NO_PROP = (40_000.0, 10.0, 10.0, 20.0, 0.04)
 
 
-def model_domain(vehicle: VehicleConstants = VEHICLE) -> Domain:
+def model_domain(vehicle: Vehicle = VEHICLE) -> Domain:
     """The model's input box; m_prop is bounded by the vehicle's tank capacity."""
     return Domain(_LOWER, (*_UPPER_NO_PROP, vehicle.propellant_mass_kg))
 
@@ -104,7 +104,7 @@ class Geometry:
     engine_exit: Point  # centre of the nozzle exit plane
 
 
-def build_geometry(v: VehicleConstants) -> Geometry:
+def build_geometry(v: Vehicle) -> Geometry:
     """The [BD07] outline: nose N, inlet corner A (end of the ramp), cowl lip C below A,
     nozzle exit top B and cowl end D, tail T on the upper surface."""
     nose = Point(0.0, 0.0)
@@ -205,9 +205,7 @@ def _freestream_panel_load(
     return _panel_load(panel, p_edge - fs.pressure, shear, cg)
 
 
-def _elevator_load(
-    fs: FreeStream, alpha: float, delta: float, v: VehicleConstants, cg: Point
-) -> Load:
+def _elevator_load(fs: FreeStream, alpha: float, delta: float, v: Vehicle, cg: Point) -> Load:
     """Flat-plate elevator at body incidence delta (trailing edge down): its lower side
     turns the flow by alpha + delta, its upper side by -(alpha + delta)."""
     hinge = Point(v.elevator_x_fraction * v.length_m, v.elevator_z_m)
@@ -278,7 +276,7 @@ def _rayleigh_segment(mach: float, d_tt_over_tt: float) -> tuple[float, float, f
 
 
 def _combustor_and_nozzle(
-    mach: float, pressure: float, temperature: float, far: float, v: VehicleConstants
+    mach: float, pressure: float, temperature: float, far: float, v: Vehicle
 ) -> tuple[float, float, float]:
     """Divergent combustor, then the isentropic internal nozzle.
 
@@ -322,7 +320,7 @@ def _engine(
     fs: FreeStream,
     alpha: float,
     far: float,
-    v: VehicleConstants,
+    v: Vehicle,
     geo: Geometry,
     cg: Point,
     ramp_shock: gd.ShockState | None = None,
@@ -410,7 +408,7 @@ class RepresentativeModel:
     wall-clock studies (pool size, asynchronous infill) mean something.
     """
 
-    def __init__(self, vehicle: VehicleConstants = VEHICLE, cost_s: float = 0.0) -> None:
+    def __init__(self, vehicle: Vehicle = VEHICLE, cost_s: float = 0.0) -> None:
         if not cost_s >= 0.0:
             raise ValueError(f"cost_s must be >= 0 seconds, got {cost_s}")
         self.vehicle = vehicle

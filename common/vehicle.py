@@ -1,5 +1,10 @@
-"""Constants of the representative scramjet vehicle: every one in one place, with unit
-and source.
+"""The vehicle: one definition that the dynamics (orchestrator) and the representative
+aero-propulsive model (worker) both use, every constant in one place with unit and source.
+
+A study's ``[vehicle]`` section overrides the fields in :data:`CONFIGURABLE`
+(:meth:`Vehicle.with_overrides`); the orchestrator publishes them in the study status and
+a worker whose adapter models another vehicle refuses to work for the study
+(docs/protocol.md, "The study's vehicle").
 
 The outline is that of Bolender & Doman, "Nonlinear longitudinal dynamical model of an
 air-breathing hypersonic vehicle", J. Spacecraft Rockets 44(2), 2007 [BD07] (a 100 ft
@@ -18,11 +23,12 @@ the engine axis, z up, in metres.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, replace
+from typing import Any
 
 
 @dataclass(frozen=True)
-class VehicleConstants:
+class Vehicle:
     """Geometry, mass properties, engine and fuel constants of the demonstrator."""
 
     # --- outline [BD07 proportions, scaled]
@@ -93,5 +99,32 @@ class VehicleConstants:
         z = (self.dry_mass_kg * self.dry_cg_z_m + propellant_kg * self.tank_z_m) / m
         return x * self.length_m, z
 
+    def with_overrides(self, overrides: dict[str, Any]) -> Vehicle:
+        """This vehicle with the :data:`CONFIGURABLE` fields of ``overrides`` replaced;
+        ValueError (one line) for an unknown field or a non-positive mass or size."""
+        unknown = sorted(set(overrides) - set(CONFIGURABLE))
+        if unknown:
+            raise ValueError(f"vehicle: unknown field(s) {unknown}; known: {list(CONFIGURABLE)}")
+        values = {k: float(v) for k, v in overrides.items()}
+        bad = [k for k in POSITIVE if k in values and not values[k] > 0.0]
+        if bad:
+            raise ValueError(f"vehicle: {bad[0]} must be > 0, got {values[bad[0]]}")
+        return replace(self, **values)
 
-VEHICLE = VehicleConstants()
+    def configurable(self) -> dict[str, float]:
+        """The :data:`CONFIGURABLE` fields and their values (what a study publishes)."""
+        return {k: float(v) for k, v in asdict(self).items() if k in CONFIGURABLE}
+
+
+CONFIGURABLE: tuple[str, ...] = (
+    "dry_mass_kg",
+    "propellant_mass_kg",
+    "reference_area_m2",
+    "mean_chord_m",
+    "dry_cg_x_fraction",
+    "tank_x_fraction",
+)
+"""Fields a study's ``[vehicle]`` may set: masses, tank, reference quantities, c.g. law."""
+POSITIVE: tuple[str, ...] = CONFIGURABLE[:4]
+
+VEHICLE = Vehicle()

@@ -52,11 +52,25 @@ class Vehicle:
     tank_x_fraction: float = 0.42  # propellant centroid / length [-]
     tank_z_m: float = 0.0  # propellant centroid height above the nose [m]
 
-    # --- engine
-    combustor_area_ratio: float = 2.0  # combustor exit / entry area [-] (tuned)
-    combustor_segments: int = 4  # Rayleigh segments discretising the divergent combustor
+    # --- engine (docs/model.md, "Engine")
+    # Mixed-compression inlet: behind the forebody shock, internal ramps each turn the
+    # flow further by these angles, then the cowl shock turns it back to the engine axis
+    # (Smart, "Scramjet inlets", RTO-EN-AVT-185, 2010: multi-shock 2-D inlets). Chosen
+    # (tuned) for a combustor-entry T3/T0 of ~3.4-9 and M3/M0 of ~0.25-0.35 over Mach
+    # 4.5-10, the range of Heiser & Pratt, "Hypersonic Airbreathing Propulsion", AIAA
+    # 1994, Ch. 5 (cycle static temperature ratio psi = T3/T0).
+    inlet_ramp_angles_deg: tuple[float, ...] = (6.0, 6.0, 6.0)
+    combustor_area_ratio: float = 3.0  # combustor exit / entry area [-] (tuned)
+    combustor_segments: int = 6  # Rayleigh segments discretising the divergent combustor
     nozzle_area_ratio: float = 3.0  # internal nozzle exit / combustor exit area [-] (tuned)
-    combustor_efficiency: float = 0.9  # fraction of the fuel's heating value released [-]
+    combustor_efficiency: float = 0.9  # heat released / heating value, burning fully [-]
+    # Ignition: the burnt fraction rises as a logistic of the combustor-entry static
+    # temperature, half at ignition_temperature_k. Hydrogen-air self-ignites within a
+    # scramjet's ~1 ms residence time at roughly 850-1000 K (Huber, Schexnayder &
+    # McClinton, NASA TP-1457, 1979; Segal, "The Scramjet Engine", CUP 2009, Ch. 5);
+    # the half point slightly below that range stands for cavity flameholding (assumed).
+    ignition_temperature_k: float = 800.0  # combustor-entry T of half the full burn [K]
+    ignition_width_k: float = 40.0  # logistic width: 12 % -> 88 % over +-2 widths [K]
     stoichiometric_far: float = 0.0292  # H2-air stoichiometric fuel-to-air ratio [-]
     fuel_heating_value_j_kg: float = 120.0e6  # lower heating value of H2 [J/kg]
     wall_temperature_k: float = 1000.0  # radiation-cooled skin temperature [K] (assumed)
@@ -82,6 +96,10 @@ class Vehicle:
     def inlet_height_m(self) -> float:
         """Inlet (and combustor) height [m]."""
         return self.inlet_height_fraction * self.length_m
+
+    @property
+    def inlet_ramp_angles_rad(self) -> tuple[float, ...]:
+        return tuple(math.radians(a) for a in self.inlet_ramp_angles_deg)
 
     @property
     def upper_angle_rad(self) -> float:

@@ -133,12 +133,14 @@ def test_no_jumps_over_the_domain() -> None:
 
 def test_smooth_across_regime_switches() -> None:
     """Fine sweeps across the capture switch, alpha = 3 deg (upper surface parallel to
-    the flow), alpha + delta = 0 (elevator) and the choking knee: no kinks."""
+    the flow), alpha + delta = 0 (elevator) and far up to just below thermal choking (the
+    choking limit itself is a kink, tests/test_engine.py): no kinks."""
+    far_choke = RepresentativeModel().engine_state((22e3, 5.0, 3.0, 0.0, 0.0, 300.0)).choking_far
     sweeps = [
         (1, np.linspace(7.0, 10.0, 301), (30e3, None, 3.0, 0.0, 0.02, 300.0)),
         (2, np.linspace(2.9, 3.1, 201), (25e3, 6.0, None, 0.0, 0.02, 300.0)),
         (3, np.linspace(-3.1, -2.9, 201), (25e3, 6.0, 3.0, None, 0.02, 300.0)),
-        (4, np.linspace(0.0, 0.04, 401), (22e3, 5.0, 3.0, 0.0, None, 300.0)),
+        (4, np.linspace(0.0, 0.98 * far_choke, 401), (22e3, 5.0, 3.0, 0.0, None, 300.0)),
     ]
     for j, grid, base in sweeps:
         out = np.array(

@@ -10,7 +10,7 @@ import pytest
 from altraj.common.domain import IDX_ALPHA, IDX_DELTA, IDX_H, IDX_MACH, IDX_MPROP
 from altraj.orchestrator.cli import main
 from altraj.orchestrator.config import StudyConfig
-from altraj.orchestrator.reference import compute_reference
+from altraj.orchestrator.reference import compute_reference, exact_model
 from altraj.orchestrator.scenarios import list_scenarios, load_scenario, scenario_names
 
 SHIPPED = scenario_names()
@@ -54,11 +54,17 @@ def test_scenario_option_selects_and_unknown_names_are_one_line(capsys, tmp_path
 
 
 @pytest.mark.parametrize("name", SHIPPED)
-def test_each_scenario_flies_trimmed_inside_the_domain(name):
+def test_each_scenario_flies_trimmed_inside_the_domain_with_the_engine_started(name):
     """The exact reference reaches the final time (a failed trim or a domain exit would end
-    it early), every point lies inside the domain with the elevator well inside its range."""
+    it early), every point lies inside the domain with the elevator well inside its range,
+    and at every step the engine burns and is not thermally choked (docs/model.md)."""
     config = load_scenario(name)
     ref = compute_reference(config)
+    model = exact_model(config)
+    for t, z in zip(ref.trajectory.t, ref.trajectory.z, strict=True):
+        state = model.engine_state(z)
+        assert state.started(model.vehicle), f"{name}: engine not started at t = {t:.1f} s"
+        assert 700.0 < state.entry_temperature_k < 2300.0 and 1.5 < state.entry_mach < 2.6
     assert ref.status == "final_time"
     assert ref.trajectory.t[-1] == pytest.approx(config.integrator.t_final_s)
     z = ref.trajectory.z
@@ -74,3 +80,21 @@ def test_long_ascent_reference_needs_paper_scale_calls(capsys):
     assert main(["reference", "--scenario", "long-ascent", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["exact_calls"] >= 1500 and out["status"] == "final_time"
+
+
+def _outside_prior(name: str) -> float:
+    """Fraction of the reference's steps where h or Mach is outside the prior corridor."""
+    config = load_scenario(name)
+    ref = compute_reference(config)
+    t, z, prior = ref.trajectory.t, ref.trajectory.z, config.prior
+    dh = np.abs(z[:, IDX_H] - np.interp(t, prior.times_s, prior.altitude_m))
+    dm = np.abs(z[:, IDX_MACH] - np.interp(t, prior.times_s, prior.mach))
+    return float(((dh > prior.half_width_altitude_m) | (dm > prior.half_width_mach)).mean())
+
+
+def test_the_offset_prior_misses_the_trajectory_the_long_ascent_prior_contains():
+    assert _outside_prior("long-ascent") == 0.0
+    assert _outside_prior("long-ascent-offset-prior") > 0.9
+    offset, base = load_scenario("long-ascent-offset-prior"), load_scenario("long-ascent")
+    same = ("vehicle", "initial", "control", "integrator", "domain")
+    assert offset.model_dump(include=set(same)) == base.model_dump(include=set(same))

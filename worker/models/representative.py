@@ -43,7 +43,6 @@ from altraj.common.vehicle import VEHICLE, Vehicle
 from altraj.worker.models import gasdynamics as gd
 
 CP_AIR = GAMMA * R_AIR / (GAMMA - 1.0)  # specific heat at constant pressure [J/(kg K)]
-CHOKE_KNEE = 0.85  # Tt/Tt* above which the heat addition bends smoothly towards 1 [-]
 CAPTURE_SMOOTHING = 0.05  # width of the capture switch, fraction of the lip depth [-]
 
 # Domain of definition (MODEL.md): h [m], M, alpha [deg], delta [deg], far, m_prop [kg].
@@ -230,6 +229,8 @@ class EngineResult(NamedTuple):
     mdot_air: float  # captured air [kg/s]
     load: Load  # internal force and moment on the vehicle
     exit_pressure: float  # nozzle exit static pressure [Pa]
+    entry: FlowState  # combustor entry
+    combustion: Combustion
 
 
 def capture_height(
@@ -256,51 +257,149 @@ def _isentropic_area_change(mach: float, area_ratio: float) -> tuple[float, floa
     return m2, t21 ** (GAMMA / (GAMMA - 1.0)), t21
 
 
-def _rayleigh_segment(mach: float, d_tt_over_tt: float) -> tuple[float, float, float]:
-    """Constant-area heat addition raising Tt by the fraction ``d_tt_over_tt``.
+class FlowState(NamedTuple):
+    mach: float
+    pressure: float  # [Pa]
+    temperature: float  # [K]
 
-    Tt/Tt* [NACA1135] is raised in proportion and soft-capped above CHOKE_KNEE,
-    so thermal choking (Tt/Tt* = 1) is approached smoothly and never reached (excess fuel
-    does not burn). Returns the exit Mach number and the exit/entry static pressure and
-    temperature ratios (Rayleigh p/p*, T/T*).
+
+def inlet_compression(station1: FlowState, v: Vehicle) -> FlowState:
+    """Combustor-entry state behind the inlet's internal shocks.
+
+    Station 1 flows along the forebody ramp (turned by its angle from the engine axis).
+    Each internal ramp turns it further by its angle through an oblique shock, and the
+    cowl shock turns it back onto the engine axis (by the ramp angle plus the sum of the
+    internal ones), [NACA1135] oblique-shock jumps throughout.
     """
-    r_out = gd.soft_cap(
-        gd.rayleigh_total_temperature_ratio(mach) * (1.0 + d_tt_over_tt), CHOKE_KNEE, 1.0
-    )
-    m_out = gd.rayleigh_supersonic_mach(r_out)
-    return (
-        m_out,
-        gd.rayleigh_pressure_ratio(m_out) / gd.rayleigh_pressure_ratio(mach),
-        gd.rayleigh_temperature_ratio(m_out) / gd.rayleigh_temperature_ratio(mach),
-    )
+    m, p, t = station1
+    turns = (*v.inlet_ramp_angles_rad, v.ramp_angle_rad + sum(v.inlet_ramp_angles_rad))
+    for turn in turns:
+        s = gd.oblique_shock(m, turn)
+        m, p, t = s.mach, p * s.pressure_ratio, t * s.temperature_ratio
+    return FlowState(m, p, t)
 
 
-def _combustor_and_nozzle(
-    mach: float, pressure: float, temperature: float, far: float, v: Vehicle
-) -> tuple[float, float, float]:
-    """Divergent combustor, then the isentropic internal nozzle.
+def ignition_efficiency(entry_temperature: float, v: Vehicle) -> float:
+    """Fraction of the injected fuel that burns [-]: combustor_efficiency times the logistic
+    1 / (1 + exp(-(T3 - T_ign) / width)) of the combustor-entry static temperature T3 [K].
+
+    Smooth on purpose: the ignition delay of hydrogen-air falls exponentially with
+    temperature (Arrhenius), so the fraction burnt within the residence time rises
+    steeply but smoothly (see :class:`~altraj.common.vehicle.Vehicle` for the constants).
+    """
+    x = (entry_temperature - v.ignition_temperature_k) / v.ignition_width_k
+    return v.combustor_efficiency * 0.5 * (1.0 + math.tanh(0.5 * x))  # the logistic, no overflow
+
+
+class CombustorSweep(NamedTuple):
+    exit: FlowState  # combustor exit
+    peak_tt_ratio: float  # largest segment-exit Tt/Tt* [-]; > 1: thermally choked
+
+
+def _combustor_sweep(entry: FlowState, d_tt: float, v: Vehicle) -> CombustorSweep:
+    """The divergent combustor with a total-temperature rise ``d_tt`` [K].
 
     A single constant-area Rayleigh duct cannot raise Tt by more than a factor
-    1/(Tt/Tt*(M_in)) < 2.04 (gamma = 1.4), short of what far ~ 0.025 releases at Mach 5
-    flight; real scramjet combustors diverge. The combustor is therefore
-    ``combustor_segments`` constant-area Rayleigh segments, each releasing an equal share
-    of dTt = eta far H / (cp (1 + far)) [MODEL.md], separated by equal isentropic area
-    steps whose product is ``combustor_area_ratio``. The nozzle then expands by
-    ``nozzle_area_ratio``. Returns the nozzle exit Mach number, p [Pa] and T [K].
+    1/(Tt/Tt*(M_in)), short of what far ~ 0.02 releases; real scramjet combustors diverge.
+    The combustor is ``combustor_segments`` constant-area Rayleigh segments, each adding an
+    equal share of d_tt, separated by equal isentropic area steps whose product is
+    ``combustor_area_ratio``. In a segment Tt/Tt* rises in proportion to Tt [NACA1135].
+    If a segment's exit Tt/Tt* would exceed 1 (thermal choking), the sweep stops there and
+    reports it in ``peak_tt_ratio`` (> 1) with the entry state as a placeholder exit.
     """
-    d_tt = v.combustor_efficiency * far * v.fuel_heating_value_j_kg / (CP_AIR * (1.0 + far))
     n = v.combustor_segments
     step = v.combustor_area_ratio ** (1.0 / (n - 1)) if n > 1 else 1.0
-    m, p, t = mach, pressure, temperature
+    m, p, t = entry
+    peak = 0.0
     for k in range(n):
         if k > 0:
             m, p21, t21 = _isentropic_area_change(m, step)
             p, t = p * p21, t * t21
         tt = t * gd.temperature_ratio_total(m)
-        m, p21, t21 = _rayleigh_segment(m, d_tt / (n * tt))
-        p, t = p * p21, t * t21
-    m_e, p21, t21 = _isentropic_area_change(m, v.nozzle_area_ratio)
-    return m_e, p * p21, t * t21
+        r_out = gd.rayleigh_total_temperature_ratio(m) * (1.0 + d_tt / (n * tt))
+        peak = max(peak, r_out)
+        if r_out > 1.0:
+            return CombustorSweep(entry, peak)
+        m_out = gd.rayleigh_supersonic_mach(r_out)
+        p *= gd.rayleigh_pressure_ratio(m_out) / gd.rayleigh_pressure_ratio(m)
+        t *= gd.rayleigh_temperature_ratio(m_out) / gd.rayleigh_temperature_ratio(m)
+        m = m_out
+    return CombustorSweep(FlowState(m, p, t), peak)
+
+
+CHOKE_BISECTIONS = 200  # bound on the halvings; ~60 reach adjacent doubles
+
+
+def choking_heat(entry: FlowState, v: Vehicle, d_tt_max: float) -> float:
+    """The largest total-temperature rise [K] up to ``d_tt_max`` the combustor takes without
+    thermal choking (every segment's exit Tt/Tt* <= 1), by bisection to adjacent doubles
+    (the peak Tt/Tt* grows monotonically with the heat added), so the answer does not
+    depend on the bracket."""
+    lo, hi = 0.0, d_tt_max
+    if _combustor_sweep(entry, hi, v).peak_tt_ratio <= 1.0:
+        return hi
+    for _ in range(CHOKE_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        if _combustor_sweep(entry, mid, v).peak_tt_ratio <= 1.0:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def choking_far(entry: FlowState, v: Vehicle) -> float:
+    """The injected fuel-to-air ratio [-] whose burning fuel just chokes the combustor
+    (inf if none does: no ignition). The heat wanted, eta far H / (cp (1 + far)), equals
+    the choking heat dTt_c when far / (1 + far) = Q = dTt_c cp / (eta H), so
+    far = Q / (1 - Q)."""
+    eta = ignition_efficiency(entry.temperature, v)
+    if eta <= 0.0:
+        return math.inf
+    ceiling = eta * v.fuel_heating_value_j_kg / CP_AIR  # the heat of far -> infinity
+    q = choking_heat(entry, v, ceiling) * CP_AIR / (eta * v.fuel_heating_value_j_kg)
+    return math.inf if q >= 1.0 else q / (1.0 - q)
+
+
+class Combustion(NamedTuple):
+    """What the combustor did: heat wanted and burnt as total-temperature rises [K], the
+    ignition efficiency [-], the peak Tt/Tt* of the heat wanted (> 1: the heat burnt was
+    capped at thermal choking) and the nozzle exit state."""
+
+    ignition_efficiency: float
+    d_tt_wanted: float
+    d_tt_burnt: float
+    wanted_tt_ratio: float
+    nozzle_exit: FlowState
+
+    @property
+    def choked(self) -> bool:
+        return self.wanted_tt_ratio > 1.0
+
+
+def combustor_and_nozzle(entry: FlowState, far: float, v: Vehicle) -> Combustion:
+    """Heat release, the divergent combustor and the isentropic internal nozzle.
+
+    The fuel that burns releases dTt = eta far H / (cp (1 + far)) [MODEL.md] with eta from
+    :func:`ignition_efficiency`. Thermal choking is a limit, not a smooth cap: the heat
+    that would raise a segment past Tt/Tt* = 1 is not released (:func:`choking_heat`); the
+    fuel is still injected and carried through (mass flow (1 + far) mdot_air). Outputs
+    are smooth in far up to that limit and have a kink there (docs/model.md, "Regime
+    boundaries"). The nozzle expands by ``nozzle_area_ratio``.
+    """
+    eta = ignition_efficiency(entry.temperature, v)
+    wanted = eta * far * v.fuel_heating_value_j_kg / (CP_AIR * (1.0 + far))
+    sweep = _combustor_sweep(entry, wanted, v)
+    burnt = wanted
+    if sweep.peak_tt_ratio > 1.0:
+        burnt = choking_heat(entry, v, wanted)
+        exit_state = _combustor_sweep(entry, burnt, v).exit
+    else:
+        exit_state = sweep.exit
+    m_e, p21, t21 = _isentropic_area_change(exit_state.mach, v.nozzle_area_ratio)
+    nozzle = FlowState(m_e, exit_state.pressure * p21, exit_state.temperature * t21)
+    return Combustion(eta, wanted, burnt, sweep.peak_tt_ratio, nozzle)
 
 
 def ramp_shock_from_pressure_ratio(mach: float, pressure_ratio: float) -> gd.ShockState:
@@ -328,10 +427,12 @@ def _engine(
     """Captured air, and the engine's force as the change of its momentum flux.
 
     Station 1 (inlet face, behind the ramp shock, flowing along the ramp), station 2
-    (behind the shock turning the flow to the engine axis, combustor entry), e (nozzle
-    exit). With J = mdot u + (p - p_inf) A, the force on the vehicle is
-    J_1 e_ramp - J_e e_x (the [BD07] engine force in vector form), J_1 applied at the inlet face and
-    J_e at the exit plane, both on the engine axis. ``ramp_shock`` replaces the
+    (combustor entry, behind the internal ramp shocks and the cowl shock that turns the
+    flow to the engine axis, :func:`inlet_compression`), e (nozzle exit). With
+    J = mdot u + (p - p_inf) A, the force on the vehicle is J_1 e_ramp - J_e e_x (the
+    [BD07] engine force in vector form: the internal ramps and the combustor walls are
+    inside the control volume), J_1 applied at the inlet face and J_e at the exit plane,
+    both on the engine axis. ``ramp_shock`` replaces the
     oblique-shock theory's forebody shock (station 1 and the capture geometry).
     """
     tau = v.ramp_angle_rad
@@ -351,11 +452,12 @@ def _engine(
     t1 = fs.temperature * s1.temperature_ratio
     u1 = s1.mach * math.sqrt(GAMMA * R_AIR * t1)
     area1 = mdot * R_AIR * t1 / (p1 * u1)
-    s2 = gd.oblique_shock(s1.mach, tau)
-    p2, t2 = p1 * s2.pressure_ratio, t1 * s2.temperature_ratio
-    area2 = mdot * R_AIR * t2 / (p2 * s2.mach * math.sqrt(GAMMA * R_AIR * t2))
+    entry = inlet_compression(FlowState(s1.mach, p1, t1), v)
+    m2, p2, t2 = entry
+    area2 = mdot * R_AIR * t2 / (p2 * m2 * math.sqrt(GAMMA * R_AIR * t2))
 
-    m_e, p_e, t_e = _combustor_and_nozzle(s2.mach, p2, t2, far, v)
+    combustion = combustor_and_nozzle(entry, far, v)
+    m_e, p_e, t_e = combustion.nozzle_exit
     u_e = m_e * math.sqrt(GAMMA * R_AIR * t_e)
     j1 = mdot * u1 + (p1 - fs.pressure) * area1
     area_e = v.combustor_area_ratio * v.nozzle_area_ratio * area2
@@ -363,7 +465,7 @@ def _engine(
     inlet = _load_at(j1 * math.cos(tau), -j1 * math.sin(tau), geo.engine_inlet, cg)
     outlet = _load_at(-j_e, 0.0, geo.engine_exit, cg)
     load = Load(inlet.fx + outlet.fx, inlet.fz + outlet.fz, inlet.my + outlet.my)
-    return EngineResult(mdot, load, p_e)
+    return EngineResult(mdot, load, p_e, entry, combustion)
 
 
 def _decay_integrals(ratio: float) -> tuple[float, float]:
@@ -395,6 +497,33 @@ def _aftbody_load(panel: Panel, p_exit: float, p_inf: float, cg: Point) -> Load:
 
 
 # --------------------------------------------------------------------------- the model
+
+
+IGNITED_FRACTION = 0.5  # ignition efficiency / combustor_efficiency above which it burns
+
+
+class EngineState(NamedTuple):
+    """The engine at one point (:meth:`RepresentativeModel.engine_state`)."""
+
+    entry_mach: float  # combustor entry Mach number [-]
+    entry_pressure_pa: float  # combustor entry static pressure [Pa]
+    entry_temperature_k: float  # combustor entry static temperature [K]
+    ignition_efficiency: float  # fraction of the injected fuel's heat released [-]
+    wanted_tt_ratio: float  # peak Tt/Tt* the burning fuel asks for [-]; > 1: choked
+    burnt_fraction: float  # heat released / heat the burning fuel would release [-]
+    thrust_n: float  # internal engine force along the engine axis, forward [N]
+    mdot_air_kg_s: float  # captured air [kg/s]
+    choking_far: float  # injected far at which the combustor chokes thermally [-]
+
+    @property
+    def choked(self) -> bool:
+        """Thermally choked: part of the heat is not released (the limit of docs/model.md)."""
+        return self.wanted_tt_ratio > 1.0
+
+    def started(self, vehicle: Vehicle) -> bool:
+        """Burning and not choked: the started, supersonic-combustion regime."""
+        burning = self.ignition_efficiency > IGNITED_FRACTION * vehicle.combustor_efficiency
+        return burning and not self.choked
 
 
 def _sum(loads: list[Load]) -> Load:
@@ -461,6 +590,30 @@ class RepresentativeModel:
     def pitching_moment(self, z: NDArray[np.float64]) -> NDArray[np.float64]:
         """(n, 6) -> (n,) Cm about the centre of gravity."""
         return self.evaluate(z)[:, IDX_CM]
+
+    def engine_state(self, z: NDArray[np.float64] | tuple[float, ...]) -> EngineState:
+        """The engine's operating point at z (6,): combustor-entry conditions, ignition,
+        thermal choking and thrust (the regime flags of docs/model.md)."""
+        zf = tuple(float(x) for x in np.asarray(z, dtype=float).reshape(-1))
+        self.check(zf)
+        h, mach, alpha_deg, _, far, m_prop = zf
+        air = atmosphere(h)
+        velocity = mach * air.speed_of_sound_m_s
+        fs = FreeStream(mach, air.pressure_pa, air.temperature_k, air.density_kg_m3, velocity)
+        cg = Point(*self.vehicle.cg_m(m_prop))
+        engine = _engine(fs, math.radians(alpha_deg), far, self.vehicle, self.geometry, cg)
+        c = engine.combustion
+        return EngineState(
+            entry_mach=engine.entry.mach,
+            entry_pressure_pa=engine.entry.pressure,
+            entry_temperature_k=engine.entry.temperature,
+            ignition_efficiency=c.ignition_efficiency,
+            wanted_tt_ratio=c.wanted_tt_ratio,
+            burnt_fraction=c.d_tt_burnt / c.d_tt_wanted if c.d_tt_wanted > 0 else 1.0,
+            thrust_n=-engine.load.fx,
+            mdot_air_kg_s=engine.mdot_air,
+            choking_far=choking_far(engine.entry, self.vehicle),
+        )
 
     def _coefficients(
         self,

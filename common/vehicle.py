@@ -26,6 +26,8 @@ import math
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
+from altraj.common.errors import UserError
+
 
 @dataclass(frozen=True)
 class Vehicle:
@@ -146,3 +148,19 @@ CONFIGURABLE: tuple[str, ...] = (
 POSITIVE: tuple[str, ...] = CONFIGURABLE[:4]
 
 VEHICLE = Vehicle()
+
+
+class VehicleMismatch(UserError):
+    """A worker's exact code models another vehicle than the study's (one line)."""
+
+
+def vehicle_difference(mine: dict[str, float], study: dict[str, Any]) -> str | None:
+    """None if the study's published vehicle (:meth:`Vehicle.configurable`) is ``mine``,
+    else one line naming the first field that differs (relative tolerance 1e-9)."""
+    for name in CONFIGURABLE:
+        theirs = study.get(name)
+        if not isinstance(theirs, int | float) or isinstance(theirs, bool):
+            return f"the study's vehicle has no valid {name} (got {theirs!r})"
+        if not math.isclose(mine[name], float(theirs), rel_tol=1e-9, abs_tol=0.0):
+            return f"{name} is {mine[name]:g} here but {float(theirs):g} in the study"
+    return None

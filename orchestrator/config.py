@@ -15,6 +15,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from altraj.common.atmosphere import MAX_ALTITUDE_M
 from altraj.common.domain import Domain
 from altraj.common.errors import UserError
 from altraj.common.vehicle import VEHICLE, Vehicle
@@ -133,6 +134,12 @@ class DomainConfig(_Section):
             lo, hi = getattr(self, name)
             if not lo < hi:
                 raise ValueError(f"{name}: lower bound {lo} must be below upper bound {hi}")
+        lo, hi = self.altitude_m
+        if not (lo >= 0.0 and hi <= MAX_ALTITUDE_M):
+            raise ValueError(
+                f"altitude_m: [{lo:g}, {hi:g}] leaves the standard atmosphere's "
+                f"[0, {MAX_ALTITUDE_M:.0f}] m"
+            )
         return self
 
 
@@ -288,6 +295,14 @@ class StudyConfig(_Section):
                 f"{self.infill.initial_points} points of the initial DoE (infill.initial_points)"
             )
         d = self.domain
+        for name, value, (lo, hi) in (
+            ("altitude_m", self.initial.altitude_m, d.altitude_m),
+            ("mach", self.initial.mach, d.mach),
+        ):
+            if not lo <= value <= hi:
+                raise ValueError(
+                    f"initial.{name}: {value:g} is outside the domain's [{lo:g}, {hi:g}]"
+                )
         lo, hi = d.far
         if not all(lo <= f <= hi for f in self.control.far):
             raise ValueError(f"control.far: values must lie in the domain's far range [{lo}, {hi}]")

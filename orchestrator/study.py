@@ -185,6 +185,7 @@ class Study:
             "trajectory_change": None if last is None or np.isinf(last.change) else last.change,
             "max_std": None if last is None else last.max_std.tolist(),
             "stop_reason": self.record.stop_reason or None,
+            "vehicle": self.config.vehicle.to_vehicle().configurable(),  # docs/protocol.md
         }
 
     # -- bookkeeping --------------------------------------------------------------------

@@ -47,6 +47,7 @@ from altraj.common.messages import (
     MessageError,
     NoJob,
     Result,
+    Status,
     decode,
     decode_job_reply,
 )
@@ -65,6 +66,7 @@ WORKER_LEASE_MS = 2000  # Zenoh link lease: a frozen worker is noticed in about 
 PULL_TIMEOUT_S = 10.0  # far above the orchestrator's hold time
 RESULT_TIMEOUT_S = 10.0
 BACKOFF_MIN_S, BACKOFF_MAX_S = 0.05, 2.0
+STATUS_RETRY_S = 0.5  # while the orchestrator's study is not up yet
 
 
 class AdapterLoadError(UserError):
@@ -163,7 +165,11 @@ class Worker:
         self.jobs_done = 0
 
     def run(self) -> int:
-        """Serve jobs until stopped (or, with drain, until no job is given); returns 0."""
+        """Serve jobs until stopped (or, with drain, until no job is given); returns 0.
+        Raises :class:`~altraj.common.vehicle.VehicleMismatch` (one line) if the adapter
+        models another vehicle than the study's."""
+        if not self._bind_vehicle():
+            return 0
         token = self.session.liveliness().declare_token(self.keys.worker(self.worker_id))
         log.info("worker %s serving study %s", self.worker_id, self.keys.study)
         backoff = BACKOFF_MIN_S
@@ -189,6 +195,36 @@ class Worker:
         finally:
             token.undeclare()
         return 0
+
+    def _bind_vehicle(self) -> bool:
+        """Give an adapter with a ``use_vehicle`` hook the study's vehicle, read from the
+        study status (docs/protocol.md, "The study's vehicle"), before the first job;
+        False if stopped while waiting for the study to be up."""
+        use_vehicle = getattr(self.adapter, "use_vehicle", None)
+        if use_vehicle is None:
+            return True
+        while not self.stop.is_set():
+            status = self._status()
+            if status is not None and "error" not in status.study_status:
+                vehicle = status.study_status.get("vehicle")
+                if isinstance(vehicle, dict):
+                    use_vehicle(vehicle)
+                else:
+                    log.warning("the study publishes no vehicle: the adapter keeps its own")
+                return True
+            self.stop.wait(STATUS_RETRY_S)
+        return False
+
+    def _status(self) -> Status | None:
+        """The study's status, or None if no orchestrator answered."""
+        for reply in self.session.get(self.keys.status, timeout=PULL_TIMEOUT_S):
+            if reply.ok is None:
+                continue
+            try:
+                return decode(Status, reply.ok.payload.to_bytes())
+            except MessageError as exc:
+                log.error("unreadable status: %s", exc.reason)
+        return None
 
     def _pull(self) -> Job | NoJob | None:
         """One pull; None when no orchestrator answered (not up, or timed out)."""

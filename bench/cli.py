@@ -8,6 +8,7 @@ from altraj.orchestrator.cli import add_subcommands
 
 BENCHMARKS: dict[str, tuple[str, str]] = {
     "model": ("altraj.bench.model", "microseconds per exact call and per trimmed RHS evaluation"),
+    "engine": ("altraj.bench.engine", "combustor entry, ignition, choking, thrust on a reference"),
     "tolerance": ("altraj.bench.tolerance", "convergence of the direct reference with rtol/atol"),
     "decision": ("altraj.bench.decision", "refit + surrogate trajectory + selection vs DoE size"),
     "robustness": ("altraj.bench.robustness", "the paper's Sec. 4.4: strategies x initial DoEs"),

@@ -85,3 +85,13 @@ def test_tolerance_bench_reports_convergence(capsys):
     first, second = out["rows"]
     assert first["rhs_evaluations"] > 0 and second["dh_pct"] is not None
     assert first["converged"] in (True, False)
+
+
+def test_engine_bench_reports_the_started_regime(capsys):
+    assert main(["bench", "engine", "--scenario", "climb-cruise", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["started_everywhere"] is True
+    assert out["reference"]["steps"] + 1 == len(out["rows"])
+    lo, hi = out["ranges"]["t3_k"]
+    assert 700.0 < lo < hi < 2300.0
+    assert out["ranges"]["tt_ratio"][1] <= 1.0

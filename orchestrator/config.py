@@ -71,12 +71,12 @@ class ControlLaw(_Section):
 
     # The example ascent (MODEL.md): a pull-up, a push-over and a second climb, with
     # the fuel-to-air ratio raised, cut back and raised again, below the thermal-choking
-    # limit all along (docs/model.md); Mach 5 at 22 km to Mach 8.2 at 32 km in 120 s,
-    # q 41-74 kPa, alpha 1.3-4.2 deg, delta 0.1-2.6 deg.
+    # limit all along (docs/model.md); Mach 5 at 22 km to Mach 8.1 at 31.7 km in 120 s,
+    # q 42-72 kPa, alpha 1.3-4.1 deg, delta -0.1-2.4 deg.
     pitch_times_s: list[float] = [0.0, 10.0, 30.0, 60.0, 90.0, 120.0]
     pitch_deg: list[float] = [5.5, 6.5, 5.0, 5.5, 4.5, 4.5]
     far_times_s: list[float] = [0.0, 20.0, 50.0, 80.0, 120.0]
-    far: list[float] = [0.014, 0.016, 0.021, 0.012, 0.02]
+    far: list[float] = [0.013, 0.016, 0.021, 0.012, 0.02]
 
     @model_validator(mode="after")
     def _tables(self) -> ControlLaw:
@@ -267,7 +267,7 @@ class ScenarioInfo(_Section):
     """What a scenario is (shown by ``altraj scenarios``); no effect on the study."""
 
     name: str = "example-ascent"
-    description: str = "Mach 5 at 22 km to Mach 8.2 at 32 km in 120 s (the quick start)"
+    description: str = "Mach 5 at 22 km to Mach 8.1 at 31.7 km in 120 s (the quick start)"
 
 
 class StudyConfig(_Section):

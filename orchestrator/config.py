@@ -92,6 +92,12 @@ class IntegratorConfig(_Section):
     t_final_s: float = Field(120.0, gt=0)
     max_step_s: float = Field(10.0, gt=0)
     trim_tol_deg: float = Field(1e-7, gt=0, description="tolerance on the trimmed elevator")
+    reference_tolerance_factor: float = Field(
+        0.01,
+        gt=0,
+        le=1,
+        description="the reference for errors is integrated at rtol and atol times this",
+    )
 
 
 class DomainConfig(_Section):
@@ -166,6 +172,14 @@ class InfillConfig(_Section):
     seed: int = 0
 
 
+class AccuracyConfig(_Section):
+    """How errors against the reference are measured (docs/benchmarks.md, "Accuracy"):
+    on a grid of this step [s] over the reference's time span, from the dense output of
+    both trajectories."""
+
+    grid_step_s: float = Field(0.5, gt=0, description="time step of the error grid [s]")
+
+
 FailureAction = Literal["drop", "abort"]
 
 
@@ -230,6 +244,7 @@ class StudyConfig(_Section):
     infill: InfillConfig = InfillConfig()
     failures: FailureConfig = FailureConfig()
     stop: StopConfig = StopConfig()
+    accuracy: AccuracyConfig = AccuracyConfig()
 
     @model_validator(mode="after")
     def _inside_domain(self) -> StudyConfig:

@@ -2,8 +2,20 @@
 
 Computed in-process with the representative model, counted (every exact call,
 trim iterations included), and cached in an HDF5 file keyed by a hash of the
-scenario (vehicle, initial state, control law, integrator, domain), so that a
-series of studies computes it once.
+scenario (vehicle, initial state, control law, integrator, domain, accuracy grid),
+so that a series of studies computes it once.
+
+Two direct runs (docs/benchmarks.md, "Accuracy"):
+
+* the **reference** used for errors, at tight tolerances: the production rtol and
+  atol times ``integrator.reference_tolerance_factor`` (default 0.01); its own
+  convergence is shown by ``altraj bench tolerance``. It keeps its dense output, so
+  errors are measured on a fine grid at any time;
+* the **production** run, at the study's own tolerances (those every surrogate
+  trajectory is integrated with). Its error against the reference is the metric's
+  **floor**: a surrogate that were exact would still be that far off. It is stored
+  with the reference (attributes ``floor_alt_pct``, ``floor_mach_pct``,
+  ``floor_pct``) and reported next to every error.
 """
 
 from __future__ import annotations
@@ -18,14 +30,16 @@ import h5py
 import numpy as np
 
 from altraj.common.errors import UserError
-from altraj.orchestrator.config import StudyConfig
+from altraj.orchestrator.config import StudyConfig, parse_config
 from altraj.orchestrator.core.aero import CountingProvider
+from altraj.orchestrator.core.metrics import AccuracyMetric
+from altraj.orchestrator.core.rk45 import DenseSolution
 from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
 from altraj.orchestrator.store import TrajectoryArrays, read_trajectory, write_trajectory
 from altraj.worker.models.representative import RepresentativeModel
 
-REFERENCE_FORMAT = "altraj-reference-1"
-SCENARIO_SECTIONS = ("vehicle", "initial", "control", "integrator", "domain")
+REFERENCE_FORMAT = "altraj-reference-2"  # 2: tight tolerances, dense output, floor
+SCENARIO_SECTIONS = ("vehicle", "initial", "control", "integrator", "domain", "accuracy")
 
 
 class ReferenceError(UserError):
@@ -33,43 +47,111 @@ class ReferenceError(UserError):
 
 
 @dataclass(frozen=True)
+class DirectRun:
+    """One direct integration with the exact model: the trajectory and its cost."""
+
+    trajectory: Trajectory
+    exact_calls: int
+    wall_s: float
+
+
+@dataclass(frozen=True)
 class ReferenceRun:
+    """The tight-tolerance reference (``trajectory``, its cost) and the floor of the
+    error metric (``floor``: the production run's errors against it, [%])."""
+
     trajectory: TrajectoryArrays
     exact_calls: int
     rhs_evaluations: int
     wall_s: float
     status: str
+    production_exact_calls: int
+    floor: dict[str, float]
 
 
 def scenario_hash(config: StudyConfig) -> str:
     """A short hash of everything that determines the exact trajectory."""
     parts = {k: config.model_dump(mode="json")[k] for k in SCENARIO_SECTIONS}
+    parts["format"] = REFERENCE_FORMAT
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def as_arrays(traj: Trajectory) -> TrajectoryArrays:
-    return TrajectoryArrays(t=traj.t, states=traj.states, z=traj.z)
+    """The stored form of a trajectory, its dense output included."""
+    dense = None if traj.dense is None else traj.dense.coefficients
+    return TrajectoryArrays(t=traj.t, states=traj.states, z=traj.z, dense=dense)
 
 
-def compute_reference(config: StudyConfig, cost_s: float = 0.0) -> ReferenceRun:
-    """Integrate the scenario with the exact representative model."""
+def dense_of(arrays: TrajectoryArrays) -> DenseSolution:
+    """The continuous states of a stored trajectory (straight lines if it kept no
+    interpolant: a file written before format 2)."""
+    if arrays.dense is None:
+        return DenseSolution.linear(arrays.t, arrays.states)
+    return DenseSolution(arrays.t, arrays.states, arrays.dense)
+
+
+def with_tolerance(config: StudyConfig, factor: float) -> StudyConfig:
+    """The config with rtol and every atol multiplied by ``factor``."""
+    data = config.model_dump(mode="json")
+    data["integrator"]["rtol"] = config.integrator.rtol * factor
+    data["integrator"]["atol"] = [a * factor for a in config.integrator.atol]
+    return parse_config(data, "tolerance sweep")
+
+
+def direct_run(config: StudyConfig, cost_s: float = 0.0) -> DirectRun:
+    """Integrate the scenario at its own tolerances with the exact representative model."""
     provider = CountingProvider(RepresentativeModel(cost_s=cost_s))
     start = time.perf_counter()
     traj = integrate_trajectory(config, provider)
     wall = time.perf_counter() - start
     if traj.status == "no_trim":
         raise ReferenceError(f"the exact trajectory cannot be trimmed: {traj.message}")
+    return DirectRun(traj, provider.calls, wall)
+
+
+def metric_of(reference: TrajectoryArrays, config: StudyConfig) -> AccuracyMetric:
+    """The error metric against a stored reference, with its floor when stored."""
+    attrs = reference.attrs
+    floor = (
+        {k: float(attrs[f"floor_{k}"]) for k in ("alt_mean_pct", "mach_mean_pct", "error_pct")}
+        if "floor_error_pct" in attrs
+        else None
+    )
+    return AccuracyMetric(dense_of(reference), config.accuracy.grid_step_s, floor)
+
+
+def compute_reference(config: StudyConfig, cost_s: float = 0.0) -> ReferenceRun:
+    """The tight-tolerance reference and the metric's floor (module docstring)."""
+    tight = direct_run(with_tolerance(config, config.integrator.reference_tolerance_factor), cost_s)
+    production = direct_run(config, cost_s)
+    traj = tight.trajectory
     arrays = as_arrays(traj)
+    floor = AccuracyMetric(traj.solution, config.accuracy.grid_step_s).errors(
+        production.trajectory.solution
+    )
     arrays.attrs.update(
         {
-            "exact_calls": provider.calls,
+            "exact_calls": tight.exact_calls,
             "rhs_evaluations": traj.rhs_evaluations,
-            "wall_s": wall,
+            "wall_s": tight.wall_s,
             "status": traj.status,
             "scenario": scenario_hash(config),
+            "rtol": config.integrator.rtol * config.integrator.reference_tolerance_factor,
+            "production_exact_calls": production.exact_calls,
+            "production_rhs_evaluations": production.trajectory.rhs_evaluations,
+            "grid_step_s": config.accuracy.grid_step_s,
+            **{f"floor_{k}": v for k, v in floor.items()},
         }
     )
-    return ReferenceRun(arrays, provider.calls, traj.rhs_evaluations, wall, traj.status)
+    return ReferenceRun(
+        arrays,
+        tight.exact_calls,
+        traj.rhs_evaluations,
+        tight.wall_s,
+        traj.status,
+        production.exact_calls,
+        floor,
+    )
 
 
 def save_reference(path: str | Path, run: ReferenceRun, config: StudyConfig) -> None:

@@ -111,6 +111,7 @@ class TrajectoryArrays:
     attrs: dict[str, Any] = field(default_factory=dict)
     band_lo: NDArray[np.float64] | None = None
     band_hi: NDArray[np.float64] | None = None
+    dense: NDArray[np.float64] | None = None  # (N-1, 5, 4) interpolants (rk45.DenseSolution)
 
 
 @dataclass
@@ -164,6 +165,8 @@ def write_trajectory(group: h5py.Group, traj: TrajectoryArrays) -> None:
     if traj.band_lo is not None and traj.band_hi is not None:
         group.create_dataset("band_lo", data=traj.band_lo)
         group.create_dataset("band_hi", data=traj.band_hi)
+    if traj.dense is not None:
+        group.create_dataset("dense", data=traj.dense)
     for key, value in traj.attrs.items():
         group.attrs[key] = value
 
@@ -178,6 +181,7 @@ def read_trajectory(group: h5py.Group) -> TrajectoryArrays:
         attrs={k: _plain(v) for k, v in group.attrs.items()},
         band_lo=group["band_lo"][()] if "band_lo" in group else None,
         band_hi=group["band_hi"][()] if "band_hi" in group else None,
+        dense=group["dense"][()] if "dense" in group else None,
     )
 
 

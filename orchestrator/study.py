@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from altraj.common.domain import IDX_DELTA, IDX_H, IDX_MACH
+from altraj.common.domain import IDX_DELTA
 from altraj.common.errors import UserError
 from altraj.orchestrator.config import StudyConfig
 from altraj.orchestrator.core.band import (
@@ -42,7 +42,12 @@ from altraj.orchestrator.core.band import (
 from altraj.orchestrator.core.doe import adapted_lhs
 from altraj.orchestrator.core.gp import GPBank
 from altraj.orchestrator.core.infill import DEDUP_TOL, select_batch, select_gp, select_random
-from altraj.orchestrator.core.metrics import mean_relative_error_pct, resample_held
+from altraj.orchestrator.core.metrics import (
+    AccuracyMetric,
+    calls_to_accuracy,
+    flight_values,
+    headline_error_pct,
+)
 from altraj.orchestrator.core.stopping import StagnationMonitor, StopDecision
 from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
 from altraj.orchestrator.evaluator import EvaluationResult, Evaluator
@@ -75,6 +80,12 @@ class StudySummary:
     stop_message: str
     wall_s: float
     error_vs_reference: dict[str, float] | None
+    #: per iteration: {"iteration", "calls", "alt_mean_pct", "mach_mean_pct", "error_pct"}
+    error_history: list[dict[str, Any]] | None = None
+    #: exact calls to get and stay below 0.1, 0.01, 0.001 % (metrics.calls_to_accuracy)
+    calls_to_accuracy: dict[str, int | None] | None = None
+    #: the metric's floor [%]: the production-tolerance direct run against the reference
+    metric_floor: dict[str, float] | None = None
 
 
 def new_record(config: StudyConfig, study: str = "study") -> StudyRecord:
@@ -92,6 +103,7 @@ def trajectory_arrays(traj: Trajectory, std: NDArray[np.float64] | None = None) 
         states=traj.states,
         z=traj.z,
         std=std,
+        dense=None if traj.dense is None else traj.dense.coefficients,
         attrs={
             "status": traj.status,
             "message": traj.message,
@@ -100,11 +112,35 @@ def trajectory_arrays(traj: Trajectory, std: NDArray[np.float64] | None = None) 
     )
 
 
-def reference_errors(reference: TrajectoryArrays, traj: TrajectoryArrays) -> dict[str, float]:
-    """Mean relative errors [%] of altitude and Mach against the reference (Fig. 13)."""
-    cols = [IDX_H, IDX_MACH]
-    err = mean_relative_error_pct(reference.t, reference.z[:, cols], traj.t, traj.z[:, cols])
-    return {"alt_mean_pct": float(err[0]), "mach_mean_pct": float(err[1])}
+def reference_errors(
+    reference: TrajectoryArrays, traj: TrajectoryArrays, config: StudyConfig | None = None
+) -> dict[str, float]:
+    """Errors [%] of a stored trajectory against a stored reference, on the grid of
+    ``config`` (default: the default grid); both from their dense outputs (Fig. 13)."""
+    from altraj.orchestrator.reference import dense_of, metric_of
+
+    return metric_of(reference, config or StudyConfig()).errors(dense_of(traj))
+
+
+def error_history(iterations: list[IterationRecord]) -> list[dict[str, Any]]:
+    """The errors against the reference after every iteration that has them, with the
+    exact calls made when its surrogate was fitted (the x of the Fig. 13 analogue)."""
+    history = []
+    for it in iterations:
+        attrs = it.trajectory.attrs
+        if "alt_mean_pct" not in attrs:
+            continue
+        alt, mach = float(attrs["alt_mean_pct"]), float(attrs["mach_mean_pct"])
+        history.append(
+            {
+                "iteration": it.index,
+                "calls": it.n_calls,
+                "alt_mean_pct": alt,
+                "mach_mean_pct": mach,
+                "error_pct": headline_error_pct(alt, mach),
+            }
+        )
+    return history
 
 
 class Study:
@@ -124,8 +160,12 @@ class Study:
         self.store = store
         self.record = store.record if store is not None else (record or new_record(config))
         self.reference = reference
+        self.metric: AccuracyMetric | None = None
         if reference is not None:
+            from altraj.orchestrator.reference import metric_of
+
             self.record.reference = reference
+            self.metric = metric_of(reference, config)
         self.on_progress = on_progress or (lambda event: None)
         self.domain = config.domain.to_domain()
         self.bank = GPBank(self.domain, config.surrogate, seed=config.infill.seed)
@@ -304,8 +344,7 @@ class Study:
         t2 = time.perf_counter()
         arrays = trajectory_arrays(traj, np.sqrt(np.maximum(variance, 0.0)))
         self._fly_band(traj, arrays)
-        grid_values = resample_held(self.grid, traj.t, traj.z[:, [IDX_H, IDX_MACH]])
-        change = self.monitor.update(grid_values)
+        change = self.monitor.update(flight_values(traj.states_at(self.grid)))
         self.record.extra["stagnation"] = self.monitor.state_dict()
         it = IterationRecord(
             index=len(self.record.iterations),
@@ -318,8 +357,8 @@ class Study:
             fit_s=t1 - t0,
             trajectory_s=t2 - t1,
         )
-        if self.reference is not None:
-            arrays.attrs.update(reference_errors(self.reference, arrays))
+        if self.metric is not None:
+            arrays.attrs.update(self.metric.errors(traj.solution))
         return it
 
     def _fly_band(self, traj: Trajectory, arrays: TrajectoryArrays) -> None:
@@ -531,10 +570,14 @@ class Study:
             self.store.flush()
 
     def summary(self) -> StudySummary:
-        last = self.record.iterations[-1].trajectory if self.record.iterations else None
-        errors = (
-            reference_errors(self.reference, last)
-            if self.reference is not None and last is not None
+        history = error_history(self.record.iterations) if self.metric is not None else None
+        errors = None
+        if history:
+            last = history[-1]
+            errors = {k: last[k] for k in ("alt_mean_pct", "mach_mean_pct", "error_pct")}
+        reached = (
+            calls_to_accuracy([h["calls"] for h in history], [h["error_pct"] for h in history])
+            if history is not None
             else None
         )
         return StudySummary(
@@ -547,4 +590,7 @@ class Study:
             stop_message=self.record.stop_message,
             wall_s=time.perf_counter() - self._start,
             error_vs_reference=errors,
+            error_history=history,
+            calls_to_accuracy=reached,
+            metric_floor=None if self.metric is None else self.metric.floor,
         )

@@ -13,6 +13,7 @@ import pytest
 
 from altraj.orchestrator.cli import main
 from altraj.orchestrator.config import load_config, parse_config
+from altraj.orchestrator.core.dynamics import R_EARTH_M
 from altraj.orchestrator.evaluator import LocalEvaluator
 from altraj.orchestrator.plots import plot_reference, plot_study, pyplot
 from altraj.orchestrator.reference import cached_reference
@@ -248,9 +249,10 @@ def test_errors_are_recomputed_against_a_given_reference(
     shifted = tmp_path / "shifted.h5"
     with h5py.File(shifted, "w") as f:
         g = f.create_group("reference")
-        for name in ("t", "states"):
-            g[name] = getattr(data.reference, name)
-        g["z"] = data.reference.z * np.array([1.01, 1, 1, 1, 1, 1])
+        g["t"], g["z"] = data.reference.t, data.reference.z
+        states = data.reference.states.copy()  # the altitude 1 % higher
+        states[:, 0] = R_EARTH_M + 1.01 * (states[:, 0] - R_EARTH_M)
+        g["states"] = states
     moved = load_report_data(study_path, reference=shifted)
     assert moved.reference_source == str(shifted)
     assert 0.9 < moved.errors[-1, 0] < 1.1  # altitude 1 % off: about 1 % error

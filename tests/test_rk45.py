@@ -192,3 +192,51 @@ def test_blow_up_fails_like_scipy():
 def test_rejects_backward_integration():
     with pytest.raises(ValueError, match="must exceed"):
         DormandPrince45(no_aux(decay), 1.0, [1.0], 0.0, rtol=1e-3, atol=1e-6)
+
+
+def test_dense_solution_is_scipys_dense_output_across_steps_and_breakpoints():
+    """The kept interpolants give scipy's OdeSolution at any t, and the end held beyond."""
+    ref = solve_ivp(oscillator, (0, 5), [1.0, 0.0], method="RK45", rtol=1e-6, dense_output=True)
+    sol = integrate(no_aux(oscillator), 0, [1.0, 0.0], 5, rtol=1e-6, atol=1e-6)
+    t = np.linspace(0.0, 5.0, 1001)
+    np.testing.assert_allclose(sol.dense(t), ref.sol(t).T, rtol=1e-10, atol=1e-12)
+    np.testing.assert_array_equal(sol.dense(sol.t), sol.y)
+    np.testing.assert_array_equal(sol.dense([-1.0, 7.0]), sol.y[[0, -1]])
+    # with restarts at breakpoints the interpolant stays continuous and accurate
+    broken = integrate(
+        no_aux(oscillator), 0, [1.0, 0.0], 5, rtol=1e-9, atol=1e-12, breakpoints=[1.3, 2.0]
+    )
+    exact = np.column_stack([np.cos(2 * t), -2 * np.sin(2 * t)])
+    np.testing.assert_allclose(broken.dense(t), exact, atol=1e-7)
+
+
+def test_dense_solution_ends_at_a_located_event():
+    """A step cut at an event keeps its own interpolant up to the crossing."""
+    sol = integrate(
+        no_aux(decay), 0, [2.0], 10, rtol=1e-8, atol=1e-10, guards=[lambda t, y: y[0] - 0.5]
+    )
+    t = np.linspace(0.0, sol.t[-1], 300)
+    np.testing.assert_allclose(sol.dense(t)[:, 0], 2.0 * np.exp(-0.7 * t), rtol=1e-7)
+    assert sol.dense([sol.t[-1]])[0, 0] == pytest.approx(sol.y[-1, 0], rel=1e-14)
+
+
+@pytest.mark.parametrize("tol", [1e-2, 1e-4])
+def test_boundary_exception_is_located_by_bisection_not_at_the_last_step(tol):
+    """y' = 1 from 0: fun fails wherever y > 2.5. The integration ends within the
+    boundary tolerance before t = 2.5, not at the last full step before it (steps
+    of up to 1 s), and keeps the exception."""
+
+    def fun(t, y):
+        if y[0] > 2.5:
+            raise Boom(f"y = {y[0]}")
+        return np.ones(1), None
+
+    sol = integrate(
+        fun, 0, [0.0], 10, rtol=1e-6, atol=1e-9, max_step=1.0, boundary=(Boom,), boundary_tol=tol
+    )
+    assert sol.status == "boundary" and isinstance(sol.error, Boom)
+    assert 2.5 - 2 * tol <= sol.t[-1] <= 2.5
+    np.testing.assert_allclose(sol.y[:, 0], sol.t, atol=1e-12)
+    # without boundary location the same failure ends at the last accepted step
+    plain = integrate(fun, 0, [0.0], 10, rtol=1e-6, atol=1e-9, max_step=1.0, catch=(Boom,))
+    assert plain.status == "failed" and plain.t[-1] < 2.5 - 0.1

@@ -14,7 +14,7 @@ from altraj.orchestrator.config import (
 )
 from altraj.orchestrator.core.aero import CountingProvider, FunctionProvider
 from altraj.orchestrator.core.dynamics import R_EARTH_M, TrimmedDynamics
-from altraj.orchestrator.core.trajectory import integrate_trajectory, interpolate
+from altraj.orchestrator.core.trajectory import flight_values, integrate_trajectory
 
 CONFIG = TOY_CONFIG
 FAR = CONFIG.control.far[0]  # the default fuel schedule is constant
@@ -105,7 +105,8 @@ def test_no_trim_ends_the_trajectory_and_keeps_the_message():
     """Cm grows with Mach faster than the elevator can follow: delta would pass 20 deg."""
     traj = integrate_trajectory(CONFIG, ascent(cm_mach=0.02))
     assert traj.status == "no_trim"
-    assert traj.message.startswith("no trim in delta [-20, 20] deg at t=")
+    assert traj.message.startswith("cannot trim beyond t = ")
+    assert "no trim in delta [-20, 20] deg at t=" in traj.message
     assert 0.0 < traj.t[-1] < CONFIG.integrator.t_final_s
     assert np.all(traj.delta_deg <= 20.0)
     assert len(traj.t) == len(traj.states) == len(traj.z)
@@ -126,14 +127,63 @@ def test_starting_outside_the_domain_is_reported_without_any_call():
     assert outer.calls == 0 and traj.rhs_evaluations == 0
 
 
-def test_interpolate_on_a_common_grid_holds_the_last_state():
+def test_states_at_any_time_from_the_dense_output_hold_the_last_state():
+    """The kept interpolants reproduce the steps, agree with a much tighter run
+    between them (to the production tolerance, not to a straight line's error), and
+    hold the last state beyond the end."""
     config = StudyConfig(domain=DomainConfig(altitude_m=(15_000.0, 23_000.0)))
     traj = integrate_trajectory(config, ascent())
-    np.testing.assert_allclose(interpolate(traj, traj.t), traj.states)
+    np.testing.assert_allclose(traj.states_at(traj.t), traj.states, rtol=1e-13)
+    tight = config.model_copy(
+        update={"integrator": config.integrator.model_copy(update={"rtol": 1e-10})}
+    )
+    fine = integrate_trajectory(tight, ascent())
     mid = 0.5 * (traj.t[1:] + traj.t[:-1])
-    np.testing.assert_allclose(interpolate(traj, mid), 0.5 * (traj.states[1:] + traj.states[:-1]))
-    beyond = interpolate(traj, np.array([traj.t[-1] + 1.0, 1e4]))
+    dense_error = np.abs(traj.states_at(mid) - fine.states_at(mid))[:, 0]
+    linear_error = np.abs(0.5 * (traj.states[1:] + traj.states[:-1]) - fine.states_at(mid))[:, 0]
+    assert dense_error.max() < 0.01 * linear_error.max()
+    beyond = traj.states_at(np.array([traj.t[-1] + 1.0, 1e4]))
     np.testing.assert_array_equal(beyond, np.vstack([traj.states[-1]] * 2))
+
+
+def test_flight_values_are_altitude_and_unclamped_mach():
+    traj = integrate_trajectory(CONFIG, ascent())
+    values = flight_values(traj.states)
+    np.testing.assert_allclose(values[:, 0], traj.altitude_m)
+    np.testing.assert_allclose(values[:, 1], traj.mach, rtol=1e-12)
+
+
+def untrimmable_above(provider, h_max_m):
+    """``provider`` with Cm pushed far nose-up above ``h_max_m``: no elevator trims there."""
+
+    def f(z):
+        y = provider.evaluate(z)
+        y[:, 2] += np.where(z[:, 0] > h_max_m, 1.0, 0.0)
+        return y
+
+    return FunctionProvider(f)
+
+
+def test_trim_failure_is_located_at_the_true_boundary_not_the_last_step():
+    """Issue 11: with Cm untrimmable above an altitude the trajectory ends where it
+    reaches that altitude (an independent computation: the same climb with the
+    altitude as a domain guard, located by root finding), not at the last accepted
+    step before the first failing stage."""
+    h_max = 23_000.0
+    traj = integrate_trajectory(CONFIG, untrimmable_above(ascent(), h_max))
+    guarded = StudyConfig(
+        **{
+            **CONFIG.model_dump(),
+            "domain": {**CONFIG.domain.model_dump(), "altitude_m": (15e3, h_max)},
+        }
+    )
+    truth = integrate_trajectory(guarded, ascent())
+    assert truth.status == "left_domain:h"
+    assert traj.status == "no_trim"
+    assert traj.t[-1] == pytest.approx(truth.t[-1], abs=5e-3)
+    assert traj.t[-1] <= truth.t[-1] + 1e-9
+    assert np.isfinite(traj.z).all()  # every kept step is trimmed
+    assert "no trim in delta" in traj.message and "h=23000 m" in traj.message  # where, why
 
 
 def test_convenience_arrays():

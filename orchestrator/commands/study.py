@@ -110,7 +110,7 @@ def progress_printer(event: dict[str, Any]) -> None:
     std = " ".join(f"{s:.2e}" for s in event["max_std"])
     err = ""
     if "alt_mean_pct" in event:
-        err = f"  err h {event['alt_mean_pct']:.3f}% M {event['mach_mean_pct']:.3f}%"
+        err = f"  err h {event['alt_mean_pct']:.2e}% M {event['mach_mean_pct']:.2e}%"
     filled = min(20, round(20 * event["calls"] / max(event["budget"], 1)))
     bar = "#" * filled + "." * (20 - filled)
     print(
@@ -164,19 +164,35 @@ def run(args: argparse.Namespace) -> int:
 
 
 def summary_dict(summary: StudySummary) -> dict[str, Any]:
-    """The JSON summary of a study (``--json``)."""
+    """The JSON summary of a study (``--json``): the run, the error against the
+    reference after the last iteration, its history per iteration (``error_history``),
+    the headline ``calls_to_accuracy`` (exact calls to get and stay below 0.1, 0.01,
+    0.001 % of the larger of the altitude and Mach mean errors; null where not reached)
+    and the metric's floor (``metric_floor``); docs/benchmarks.md, "Accuracy"."""
     return asdict(summary)
+
+
+def _pct(value: float | None) -> str:
+    return "-" if value is None else f"{value:.2g} %"
 
 
 def print_summary(summary: StudySummary, out: str | None) -> None:
     """A short human summary on stdout."""
     err = summary.error_vs_reference or {}
+    floor = summary.metric_floor or {}
     where = f"; store {out}" if out else ""
+    reached = summary.calls_to_accuracy or {}
+    below = ", ".join(
+        f"{level} %: {'not reached' if calls is None else f'{calls} calls'}"
+        + (" (below the floor)" if floor and float(level) < floor["error_pct"] else "")
+        for level, calls in reached.items()
+    )
     print(
         f"study ({summary.strategy}, seed {summary.seed}): {summary.exact_calls} exact calls "
         f"({summary.failed_calls} failed), {summary.iterations} iterations, "
         f"{summary.wall_s:.1f} s{where}\n  stopped by {summary.stop_reason}: "
         f"{summary.stop_message}\n  error vs reference: altitude "
-        f"{err.get('alt_mean_pct', float('nan')):.4f} %, Mach "
-        f"{err.get('mach_mean_pct', float('nan')):.4f} %"
+        f"{err.get('alt_mean_pct', float('nan')):.2g} %, Mach "
+        f"{err.get('mach_mean_pct', float('nan')):.2g} % (metric floor "
+        f"{_pct(floor.get('error_pct'))})" + (f"\n  calls to accuracy: {below}" if below else "")
     )

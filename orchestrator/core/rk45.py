@@ -22,6 +22,16 @@ Only forward integration (t_final > t0) is supported.
 Terminal events are guard functions g(t, y) >= 0 that must hold while integrating.
 They are checked at accepted steps; when one becomes negative its crossing is
 located on the step's dense output, and the integration ends there.
+
+Boundaries are regions where fun itself cannot be evaluated (for the trajectory: the
+elevator cannot trim, :class:`~altraj.orchestrator.core.trim.TrimError`). An exception
+of a ``boundary`` type raised at any Runge-Kutta stage of an attempt is treated as a
+rejected step: the step is halved and retried, so the integration creeps up to the
+boundary by bisection on the step size and ends at an accepted step within
+``boundary_tol`` [s] of the first time fun fails (status "boundary").
+
+Every accepted step keeps its dense output, so :class:`Solution` carries a
+:class:`DenseSolution`: the continuous solution y(t) at any t in [t0, t_end].
 """
 
 from __future__ import annotations
@@ -91,6 +101,16 @@ class StepSizeTooSmall(ArithmeticError):
     """The step size fell below ten spacings of floating-point numbers at t."""
 
 
+class BoundaryReached(ArithmeticError):
+    """fun failed with a boundary exception at a step no longer than the boundary
+    tolerance: the boundary lies within that tolerance after ``t`` [s]. ``cause``
+    is fun's exception."""
+
+    def __init__(self, t: float, h: float, cause: BaseException) -> None:
+        self.t, self.h, self.cause = float(t), float(h), cause
+        super().__init__(f"fun fails within {h:.3g} s after t = {t:.9g} s: {cause}")
+
+
 def rms_norm(x: NDArray[np.float64]) -> float:
     """Root-mean-square norm (scipy ``_ivp.common.norm``)."""
     return float(np.linalg.norm(x) / x.size**0.5)
@@ -112,6 +132,65 @@ class DenseStep:
         x = (t - self.t_old) / self.h
         return self.y_old + self.h * self.Q.dot(np.cumprod(np.full(4, x)))
 
+    def coefficients(self, t_end: float) -> NDArray[np.float64]:
+        """(n, 4) C with y(t) = y_old + C (s, s^2, s^3, s^4), s = (t - t_old) / (t_end -
+        t_old), on the part [t_old, t_end] of the step (t_end <= t_new: a step cut short
+        at an event keeps its own interpolant, rescaled)."""
+        ratio = (t_end - self.t_old) / self.h
+        return self.h * self.Q * ratio ** np.arange(1, 5)
+
+
+class DenseSolution:
+    """The continuous solution y(t): one quartic per interval [t_k, t_k+1] between
+    accepted points (each step's own Dormand-Prince interpolant, Shampine 1986; the
+    same interpolant scipy's ``dense_output`` gives), like scipy's ``OdeSolution``.
+
+    ``t`` (N,) nodes [s], ``y`` (N, n) states there, ``coefficients`` (N-1, n, 4) in
+    the normalised time of each interval (:meth:`DenseStep.coefficients`). Outside
+    [t_0, t_N-1] the end state is held: a solution that stopped early stays where it
+    stopped (the callers count that as wrong, not as missing).
+    """
+
+    def __init__(self, t: ArrayLike, y: ArrayLike, coefficients: ArrayLike | None = None) -> None:
+        self.t = np.asarray(t, dtype=float)
+        self.y = np.asarray(y, dtype=float).reshape(self.t.size, -1)
+        n = self.y.shape[1]
+        if coefficients is None:
+            coefficients = np.empty((0, n, 4))
+        self.coefficients = np.asarray(coefficients, dtype=float).reshape(-1, n, 4)
+        if self.coefficients.shape[0] != max(self.t.size - 1, 0):
+            raise ValueError(
+                f"{self.t.size} nodes need {max(self.t.size - 1, 0)} intervals, "
+                f"got {self.coefficients.shape[0]}"
+            )
+
+    @classmethod
+    def linear(cls, t: ArrayLike, y: ArrayLike) -> DenseSolution:
+        """Straight lines between the nodes: for stored trajectories that kept no
+        interpolant (files written before the dense output was stored)."""
+        t = np.asarray(t, dtype=float)
+        y = np.asarray(y, dtype=float).reshape(t.size, -1)
+        coefficients = np.zeros((max(t.size - 1, 0), y.shape[1], 4))
+        coefficients[:, :, 0] = np.diff(y, axis=0)
+        return cls(t, y, coefficients)
+
+    def __call__(self, t: ArrayLike) -> NDArray[np.float64]:
+        """y at the times ``t`` (M,) [s] -> (M, n); the end states held outside the span."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        out = np.empty((t.size, self.y.shape[1]))
+        if self.t.size == 1:
+            out[:] = self.y[0]
+            return out
+        inside = (t >= self.t[0]) & (t <= self.t[-1])
+        out[t < self.t[0]] = self.y[0]
+        out[t > self.t[-1]] = self.y[-1]
+        ti = t[inside]
+        k = np.clip(np.searchsorted(self.t, ti, side="right") - 1, 0, self.t.size - 2)
+        s = (ti - self.t[k]) / (self.t[k + 1] - self.t[k])
+        powers = s[:, None] ** np.arange(1, 5)
+        out[inside] = self.y[k] + np.einsum("mnj,mj->mn", self.coefficients[k], powers)
+        return out
+
 
 class DormandPrince45:
     """The stepper: ``step()`` makes one accepted step (rejected attempts included).
@@ -132,6 +211,8 @@ class DormandPrince45:
         atol: float | Sequence[float],
         max_step: float = math.inf,
         first_step: float | None = None,
+        boundary: tuple[type[BaseException], ...] = (),
+        boundary_tol: float = 1e-3,
     ) -> None:
         if not t_final > t0:
             raise ValueError(f"t_final = {t_final} must exceed t0 = {t0}")
@@ -144,6 +225,7 @@ class DormandPrince45:
         self.rtol = max(float(rtol), 100 * EPS)  # scipy's floor on rtol
         self.atol = np.broadcast_to(np.asarray(atol, dtype=float), self.y.shape)
         self.max_step = float(max_step)
+        self.boundary, self.boundary_tol = boundary, float(boundary_tol)
         self.nfev = 0
         self.rejected = 0
         self.t_old: float | None = None
@@ -188,8 +270,10 @@ class DormandPrince45:
     def step(self) -> None:
         """Advance by one accepted step, never beyond ``t_final``.
 
-        Raises :class:`StepSizeTooSmall`; exceptions of ``fun`` propagate and leave
-        the stepper at its last accepted step.
+        Raises :class:`StepSizeTooSmall`, or :class:`BoundaryReached` when a
+        ``boundary`` exception of fun persists down to a step of ``boundary_tol``;
+        other exceptions of ``fun`` propagate. Either leaves the stepper at its last
+        accepted step.
         """
         t = self.t
         min_step = 10 * abs(np.nextafter(t, math.inf) - t)
@@ -203,7 +287,15 @@ class DormandPrince45:
                 t_new = self.t_final
             h = t_new - t
             h_abs = abs(h)
-            y_new, f_new, aux_new = self._attempt(h)
+            try:
+                y_new, f_new, aux_new = self._attempt(h)
+            except self.boundary as exc:  # fun fails inside the step: bisect towards it
+                if h_abs <= self.boundary_tol:
+                    raise BoundaryReached(t, h_abs, exc) from exc
+                h_abs *= 0.5
+                rejected = True
+                self.rejected += 1
+                continue
             scale = self.atol + np.maximum(np.abs(self.y), np.abs(y_new)) * self.rtol
             error_norm = rms_norm(np.dot(self.K.T, E) * h / scale)
             if error_norm < 1:
@@ -254,7 +346,7 @@ def locate_crossing(guard: Guard, dense: DenseStep, t_in: float, t_out: float) -
     return t_in
 
 
-Status = Literal["finished", "event", "failed"]
+Status = Literal["finished", "event", "boundary", "failed"]
 
 
 @dataclass(frozen=True)
@@ -262,10 +354,13 @@ class Solution:
     """The accepted points of an integration.
 
     ``t`` (N,) [s] and ``y`` (N, n) start at t0; ``aux`` holds what fun returned at
-    each point. ``status``: "finished" (reached t_final), "event" (guard number
-    ``event`` failed; the last point is its located crossing, where fun was
-    evaluated once more for its aux) or "failed" (``error`` raised by fun, or
-    :class:`StepSizeTooSmall`; the points end at the last accepted step).
+    each point; ``dense`` is the continuous solution over [t0, t[-1]]. ``status``:
+    "finished" (reached t_final), "event" (guard number ``event`` failed; the last
+    point is its located crossing, where fun was evaluated once more for its aux),
+    "boundary" (fun raised a ``boundary`` exception, ``error``, at every step longer
+    than ``boundary_tol`` beyond the last point: the boundary is located to within
+    that tolerance) or "failed" (``error`` raised by fun, or :class:`StepSizeTooSmall`;
+    the points end at the last accepted step).
     """
 
     t: NDArray[np.float64]
@@ -276,6 +371,7 @@ class Solution:
     error: BaseException | None
     nfev: int
     rejected: int
+    dense: DenseSolution
 
 
 def integrate(
@@ -290,6 +386,8 @@ def integrate(
     guards: Sequence[Guard] = (),
     catch: tuple[type[BaseException], ...] = (),
     breakpoints: Sequence[float] = (),
+    boundary: tuple[type[BaseException], ...] = (),
+    boundary_tol: float = 1e-3,
 ) -> Solution:
     """Integrate y' = f(t, y) from t0 to t_final, stopping at the first failed guard.
 
@@ -297,6 +395,9 @@ def integrate(
     fun never called). Exceptions of the types in ``catch`` raised by ``fun`` end the
     integration with status "failed" instead of propagating; so does a step size too
     small. If the very first evaluation fails, the solution holds (t0, y0), aux ``None``.
+    Exceptions of the types in ``boundary`` raised inside a step are located (module
+    docstring) to within ``boundary_tol`` [s] and end it with status "boundary"; at
+    t0 itself (or the restart at a breakpoint) they count as "failed".
 
     ``breakpoints`` are times where f has a kink (e.g. the corners of piecewise-linear
     control tables): the integration steps exactly onto each and restarts there (two
@@ -307,14 +408,21 @@ def integrate(
     y0 = np.array(y0, dtype=float)
     g_old = [guard(t0, y0) for guard in guards]
     ts, ys, auxs = [float(t0)], [y0], [None]
+    coefficients: list[NDArray[np.float64]] = []
+    catch = (*catch, *boundary)
+
+    def dense() -> DenseSolution:
+        return DenseSolution(ts, ys, np.array(coefficients).reshape(-1, y0.size, 4))
+
     for i, g in enumerate(g_old):
         if not g >= 0:
-            return Solution(np.array(ts), np.array(ys), auxs, "event", i, None, 0, 0)
+            return Solution(np.array(ts), np.array(ys), auxs, "event", i, None, 0, 0, dense())
     first_end = min([float(b) for b in breakpoints if t0 < b < t_final] + [t_final])
+    options = dict(rtol=rtol, atol=atol, max_step=max_step, boundary=boundary)
     try:
-        stepper = DormandPrince45(fun, t0, y0, first_end, rtol=rtol, atol=atol, max_step=max_step)
+        stepper = DormandPrince45(fun, t0, y0, first_end, boundary_tol=boundary_tol, **options)
     except catch as exc:
-        return Solution(np.array(ts), np.array(ys), auxs, "failed", None, exc, 1, 0)
+        return Solution(np.array(ts), np.array(ys), auxs, "failed", None, exc, 1, 0, dense())
     auxs[0] = stepper.aux
 
     nfev, rejected = 0, 0  # of the steppers of the segments before the current one
@@ -329,6 +437,7 @@ def integrate(
             error,
             nfev + stepper.nfev,
             rejected + stepper.rejected,
+            dense(),
         )
 
     stops = sorted({float(b) for b in breakpoints if t0 < b < t_final})
@@ -343,26 +452,27 @@ def integrate(
                     stepper.t,
                     stepper.y,
                     stops[0] if stops else t_final,
-                    rtol=rtol,
-                    atol=atol,
-                    max_step=max_step,
+                    boundary_tol=boundary_tol,
+                    **options,
                 )
             except catch as exc:
                 return solution("failed", None, exc)
         try:
             stepper.step()
+        except BoundaryReached as exc:
+            return solution("boundary", None, exc.cause)
         except (StepSizeTooSmall, *catch) as exc:
             return solution("failed", None, exc)
         g_new = [guard(stepper.t, stepper.y) for guard in guards]
         failed = [i for i, g in enumerate(g_new) if not g >= 0]
+        step = stepper.dense_output()
         if failed:
-            dense = stepper.dense_output()
             crossings = {
-                i: locate_crossing(guards[i], dense, stepper.t_old, stepper.t) for i in failed
+                i: locate_crossing(guards[i], step, stepper.t_old, stepper.t) for i in failed
             }
             event = min(crossings, key=crossings.__getitem__)
             t_event = crossings[event]
-            y_event = dense(t_event)
+            y_event = step(t_event)
             try:
                 _, aux = stepper.call(t_event, y_event)
             except catch as exc:
@@ -370,8 +480,10 @@ def integrate(
             ts.append(t_event)
             ys.append(y_event)
             auxs.append(aux)
+            coefficients.append(step.coefficients(t_event))
             return solution("event", event, None)
         ts.append(stepper.t)
         ys.append(stepper.y)
         auxs.append(stepper.aux)
+        coefficients.append(step.coefficients(stepper.t))
     return solution("finished", None, None)

@@ -9,10 +9,17 @@ so no extra aero call). It ends early, at the located crossing, when
 * h, M or alpha leaves the configured domain: ``"left_domain:h"``,
   ``"left_domain:mach"``, ``"left_domain:alpha"``;
 
-and at the last accepted step when the elevator cannot trim (``"no_trim"``, the
-:class:`~altraj.orchestrator.core.trim.TrimError` message kept: on a surrogate this says
-the surrogate is poor there, and the caller decides whether it is an error) or the
-step size collapses (``"integrator_failed"``). Otherwise ``"final_time"``.
+* the elevator cannot trim (``"no_trim"``): a :class:`~altraj.orchestrator.core.trim.TrimError`
+  at any Runge-Kutta stage marks the boundary of the trimmable region; the integrator
+  bisects its step towards it (:mod:`altraj.orchestrator.core.rk45`, "Boundaries") and
+  the trajectory ends at an accepted, trimmed step within :data:`TRIM_BOUNDARY_TOL_S`
+  of the first untrimmable time. The message says where and why (the flight condition
+  and Cm at both ends of the elevator range); on a surrogate it says the surrogate is
+  poor there, and the caller decides whether it is an error;
+
+or at the last accepted step when the step size collapses (``"integrator_failed"``).
+Otherwise ``"final_time"``. The trajectory keeps the integrator's dense output, so its
+states are known at any time (:meth:`Trajectory.states_at`), not only at the steps.
 """
 
 from __future__ import annotations
@@ -38,21 +45,26 @@ from altraj.orchestrator.core.dynamics import (
     TrimmedDynamics,
     initial_state,
 )
-from altraj.orchestrator.core.metrics import resample_held
-from altraj.orchestrator.core.rk45 import Guard, Solution, integrate
+from altraj.orchestrator.core.rk45 import DenseSolution, Guard, Solution, integrate
 from altraj.orchestrator.core.trim import TrimError
 
 GUARDED = ((0, "h", " m"), (1, "mach", ""), (2, "alpha", " deg"))
 """(index in :meth:`TrimmedDynamics.flight_condition`, z name, unit as printed) of the
 variables whose domain bounds end a trajectory, in the order of ``dynamics.bounds``."""
 
+TRIM_BOUNDARY_TOL_S = 1e-3
+"""How closely [s] the end of the trimmable region is located (1.8 m of flight at
+1.8 km/s). Each halving of the step costs one attempt (<= 6 right-hand sides), about
+log2(max_step / tol) ~ 13 of them from a 10 s step."""
+
 
 @dataclass(frozen=True)
 class Trajectory:
     """Accepted step times ``t`` (N,) [s] from 0, ``states`` (N, 5) (r [m], v [m/s],
     gamma [rad], m [kg], downrange [m]), aero inputs ``z`` (N, 6) at those times
-    (delta NaN where the trim failed), termination ``status`` and ``message``, and
-    the counts: right-hand-side evaluations and aero calls (rows; trim included)."""
+    (delta NaN where the trim failed), termination ``status`` and ``message``, the
+    counts: right-hand-side evaluations and aero calls (rows; trim included), and the
+    continuous solution ``dense`` (straight lines between the steps when not given)."""
 
     t: NDArray[np.float64]
     states: NDArray[np.float64]
@@ -61,6 +73,21 @@ class Trajectory:
     message: str
     rhs_evaluations: int
     aero_calls: int
+    dense: DenseSolution | None = None
+
+    @property
+    def solution(self) -> DenseSolution:
+        """The continuous states: the dense output, or straight lines if none was kept."""
+        return self.dense or DenseSolution.linear(self.t, self.states)
+
+    def states_at(self, t_grid: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The states (M, 5) at times ``t_grid`` (M,) [s] from the dense output.
+
+        Beyond the last point the last state is held: a trajectory that ended early (it
+        left the domain, ran out of propellant or could not trim) must count as wrong
+        over the rest of the time span, not be left out of a comparison there.
+        """
+        return self.solution(t_grid)
 
     @property
     def altitude_m(self) -> NDArray[np.float64]:
@@ -127,6 +154,8 @@ def integrate_trajectory(
         guards=guards,
         catch=(TrimError,),
         breakpoints=(*config.control.pitch_times_s, *config.control.far_times_s),
+        boundary=(TrimError,),
+        boundary_tol=TRIM_BOUNDARY_TOL_S,
     )
     z = np.array(
         [
@@ -136,7 +165,14 @@ def integrate_trajectory(
     )
     status, message = _outcome(solution, outcomes, dynamics)
     return Trajectory(
-        solution.t, solution.y, z, status, message, dynamics.rhs_evaluations, counting.calls
+        solution.t,
+        solution.y,
+        z,
+        status,
+        message,
+        dynamics.rhs_evaluations,
+        counting.calls,
+        solution.dense,
     )
 
 
@@ -168,6 +204,11 @@ def _outcome(solution: Solution, outcomes: list[str], dynamics: TrimmedDynamics)
     t_end = float(solution.t[-1])
     if solution.status == "finished":
         return "final_time", f"reached the final time t = {t_end:.6g} s"
+    if solution.status == "boundary":
+        return "no_trim", (
+            f"cannot trim beyond t = {t_end:.6g} s (located to {TRIM_BOUNDARY_TOL_S:g} s): "
+            f"{solution.error}"
+        )
     if solution.status == "failed":
         status = "no_trim" if isinstance(solution.error, TrimError) else "integrator_failed"
         return status, str(solution.error)
@@ -182,13 +223,3 @@ def _outcome(solution: Solution, outcomes: list[str], dynamics: TrimmedDynamics)
         f"{name} = {value:.6g}{unit} reached the domain bounds [{lo:g}, {hi:g}]{unit} "
         f"at t = {t_end:.6g} s"
     )
-
-
-def interpolate(trajectory: Trajectory, t_grid: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The states (M, 5) at times ``t_grid`` (M,) [s], linearly interpolated.
-
-    Beyond the last point the last state is held: a trajectory that ended early (it
-    left the domain, ran out of propellant or could not trim) must count as wrong
-    over the rest of the time span, not be left out of a comparison there.
-    """
-    return resample_held(np.asarray(t_grid, dtype=float), trajectory.t, trajectory.states)

@@ -11,13 +11,16 @@ from __future__ import annotations
 import tomllib
 from itertools import pairwise
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from altraj.common.domain import Domain
 from altraj.common.errors import UserError
 from altraj.worker.models.vehicle import VEHICLE
+
+if TYPE_CHECKING:
+    from altraj.orchestrator.core.strategies import InfillStrategy
 
 
 class ConfigError(UserError, ValueError):
@@ -152,6 +155,17 @@ class SurrogateConfig(_Section):
     noise_bounds: tuple[float, float] = (1e-10, 1e-2)
     length_scale_bounds: tuple[float, float] = (1e-2, 1e2)
     warm_start: bool = True
+    update_policy: str = Field(
+        "refit", description="how the bank follows the DoE (orchestrator/core/updating.py)"
+    )
+
+    @field_validator("update_policy")
+    @classmethod
+    def _known_policy(cls, name: str) -> str:
+        from altraj.orchestrator.core.updating import UPDATE_POLICIES
+
+        UPDATE_POLICIES.get(name)
+        return name
 
 
 class InfillConfig(_Section):
@@ -160,10 +174,29 @@ class InfillConfig(_Section):
     every idle worker a batch point chosen on the variance conditioned on the points
     still running (DESIGN.md, "Pool-filling")."""
 
-    strategy: Literal["gp", "random", "none"] = "gp"
+    strategy: str = Field("gp", description="a registered infill strategy (core/strategies.py)")
     mode: Literal["sync", "async"] = "sync"
     initial_points: int = Field(20, ge=2)
     seed: int = 0
+
+    @field_validator("strategy")
+    @classmethod
+    def _known_strategy(cls, name: str) -> str:
+        strategy_class(name)
+        return name
+
+    @property
+    def offline(self) -> bool:
+        """Whether the strategy is offline (``none``: one DoE of the budget's size)."""
+        return strategy_class(self.strategy).offline
+
+
+def strategy_class(name: str) -> type[InfillStrategy]:
+    """The registered infill strategy class ``name`` (ValueError naming the known ones);
+    the registry is imported here, not at the top: the core imports this module."""
+    from altraj.orchestrator.core.strategies import STRATEGIES
+
+    return STRATEGIES.get(name)
 
 
 FailureAction = Literal["drop", "abort"]
@@ -194,7 +227,9 @@ class StopConfig(_Section):
     and stored every iteration when the rule needs one or ``band_samples`` > 0.
     """
 
-    rule: Literal["stagnation", "budget", "band", "band+stagnation"] = "stagnation"
+    rule: str = Field(
+        "stagnation", description="registered stop rule(s), '+' for all of them (stop_rules.py)"
+    )
     tolerance: float = Field(1e-4, gt=0)
     window: int = Field(5, ge=1)
     patience: int = Field(5, ge=1)
@@ -206,6 +241,14 @@ class StopConfig(_Section):
         0, ge=0, description="sample trajectories per iteration (0: 32 if the rule needs them)"
     )
     band_quantiles: tuple[float, float] = (0.05, 0.95)
+
+    @field_validator("rule")
+    @classmethod
+    def _known_rule(cls, rule: str) -> str:
+        from altraj.orchestrator.core.stop_rules import rule_names
+
+        rule_names(rule)
+        return rule
 
     @model_validator(mode="after")
     def _band(self) -> StopConfig:
@@ -233,7 +276,7 @@ class StudyConfig(_Section):
 
     @model_validator(mode="after")
     def _inside_domain(self) -> StudyConfig:
-        if self.infill.strategy != "none" and self.infill.initial_points > self.stop.budget:
+        if not self.infill.offline and self.infill.initial_points > self.stop.budget:
             raise ValueError(
                 f"stop.budget: {self.stop.budget} exact calls cannot cover the "
                 f"{self.infill.initial_points} points of the initial DoE (infill.initial_points)"

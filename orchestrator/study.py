@@ -7,9 +7,12 @@ steps, the store and the progress events, and talks to the exact code only
 through an :class:`altraj.orchestrator.evaluator.Evaluator`, so it runs unchanged on the
 in-process evaluator and on the Zenoh worker pool.
 
-Strategies: ``gp`` (the paper), ``random`` (the paper's "Random infill": as many
-random accepted steps as ``gp`` would have picked), ``none`` (offline: one
-adapted-LHS DoE of the budget's size, fitted once).
+The pluggable pieces are chosen from the config by name through registries:
+the infill strategy (``infill.strategy``, :mod:`altraj.orchestrator.core.strategies`:
+``gp``, the paper's; ``random``; ``none``, offline: one adapted-LHS DoE of the
+budget's size, fitted once), the stop rule (``stop.rule``,
+:mod:`altraj.orchestrator.core.stop_rules`) and the model-update policy
+(``surrogate.update_policy``, :mod:`altraj.orchestrator.core.updating`).
 
 Modes: ``sync`` (the paper: an iteration's points are all evaluated before the
 refit) and ``async`` (pool filling: refit on every returned result and keep
@@ -36,15 +39,16 @@ from altraj.orchestrator.core.band import (
     BandResult,
     band_from_trajectories,
     band_samples,
-    band_stop_decision,
     sample_trajectories,
 )
 from altraj.orchestrator.core.doe import adapted_lhs
 from altraj.orchestrator.core.gp import GPBank
-from altraj.orchestrator.core.infill import DEDUP_TOL, select_batch, select_gp, select_random
 from altraj.orchestrator.core.metrics import mean_relative_error_pct, resample_held
+from altraj.orchestrator.core.stop_rules import LoopState, decide, make_stop_rule
 from altraj.orchestrator.core.stopping import StagnationMonitor, StopDecision
+from altraj.orchestrator.core.strategies import STRATEGIES, InfillContext
 from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
+from altraj.orchestrator.core.updating import UPDATE_POLICIES
 from altraj.orchestrator.evaluator import EvaluationResult, Evaluator
 from altraj.orchestrator.store import (
     DoeRow,
@@ -129,6 +133,9 @@ class Study:
         self.on_progress = on_progress or (lambda event: None)
         self.domain = config.domain.to_domain()
         self.bank = GPBank(self.domain, config.surrogate, seed=config.infill.seed)
+        self.strategy = STRATEGIES.get(config.infill.strategy)(config)
+        self.stop_rule = make_stop_rule(config.stop)
+        self.updater = UPDATE_POLICIES.get(config.surrogate.update_policy)(config.surrogate)
         state = self.record.extra.get("stagnation")
         self.monitor = (
             StagnationMonitor.from_state(state)
@@ -297,7 +304,7 @@ class Study:
     def _fit_and_fly(self) -> IterationRecord:
         Z, Y = self.record.ok_arrays()
         t0 = time.perf_counter()
-        self.bank.fit(Z, Y, warm_start=self.config.surrogate.warm_start)
+        self.updater.update(self.bank, Z, Y)
         t1 = time.perf_counter()
         traj = self._with_finite_inputs(integrate_trajectory(self.config, self.bank))
         variance = self.bank.predict_variance(traj.z)
@@ -369,17 +376,21 @@ class Study:
         sweep[:, IDX_DELTA] = np.linspace(*self.config.domain.delta_deg, TRIM_SWEEP)
         return np.vstack([z_k, sweep]), np.vstack([variance, self.bank.predict_variance(sweep)])
 
-    def _known_inputs(self) -> NDArray[np.float64]:
-        rows = [r.z for r in self.record.doe] + [z for z, _ in self._pending_items().values()]
-        return np.array(rows).reshape(-1, 6)
+    def _infill_context(self, it: IterationRecord) -> InfillContext:
+        z_k, variance = self._candidates(it)
+        return InfillContext(
+            candidates=z_k,
+            variance=variance,
+            done=np.array([r.z for r in self.record.doe]).reshape(-1, 6),
+            pending=np.array([z for z, _ in self._pending_items().values()]).reshape(-1, 6),
+            domain=self.domain,
+            bank=self.bank,
+            iteration=it.index,
+            extra={},
+        )
 
     def _select(self, it: IterationRecord) -> NDArray[np.float64]:
-        z_k, variance = self._candidates(it)
-        known = self._known_inputs()
-        _, chosen = select_gp(z_k, variance, known, self.domain, DEDUP_TOL)
-        if self.config.infill.strategy == "random":
-            rng = np.random.default_rng([self.config.infill.seed, it.index])
-            _, chosen = select_random(z_k, len(chosen), known, self.domain, rng)
+        chosen = self.strategy.select(self._infill_context(it))
         room = self.config.stop.budget - self.calls
         return np.asarray(chosen).reshape(-1, 6)[: max(room, 0)]
 
@@ -409,7 +420,7 @@ class Study:
         if self.record.stop_reason:
             return self.summary()
         self.record.config_json = self.config.model_dump_json()
-        if self.config.infill.strategy == "none":
+        if self.strategy.offline:
             decision = self._run_offline()
         elif self.config.infill.mode == "async":
             decision = self._run_async()
@@ -437,7 +448,8 @@ class Study:
         if self._stop_requested.is_set():
             return StopDecision("stopped", "stopped on request")
         width = None if self.band is None else self.band.relative_width
-        return band_stop_decision(self.monitor, width, self.calls + in_flight, self.config.stop)
+        state = LoopState(self.monitor, self.calls + in_flight, width)
+        return decide(self.stop_rule, state, self.config.stop)
 
     def _run_active(self) -> StopDecision:
         self._initial_doe(self.config.infill.initial_points, "doe")
@@ -490,18 +502,7 @@ class Study:
         self._send(it.selected_job_ids)
 
     def _select_batch(self, it: IterationRecord, k: int) -> NDArray[np.float64]:
-        pending = np.array([z for z, _ in self._pending_items().values()]).reshape(-1, 6)
-        done = np.array([r.z for r in self.record.doe]).reshape(-1, 6)
-        _, chosen = select_batch(
-            self._candidates(it)[0],
-            k,
-            self.bank.conditioned_variance,
-            done,
-            self.domain,
-            pending=pending,
-            dedup_tol=DEDUP_TOL,
-        )
-        return np.asarray(chosen).reshape(-1, 6)
+        return np.asarray(self.strategy.select_batch(self._infill_context(it), k)).reshape(-1, 6)
 
     def _wait_for_idle_slot(self) -> int:
         """Block until the evaluator has an idle slot (its count) or a stop is requested (0)."""

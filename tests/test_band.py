@@ -16,12 +16,12 @@ from altraj.orchestrator.core.band import (
     N_STORED,
     band_from_trajectories,
     band_samples,
-    band_stop_decision,
     trajectory_band,
 )
 from altraj.orchestrator.core.doe import adapted_lhs
 from altraj.orchestrator.core.dynamics import R_EARTH_M
 from altraj.orchestrator.core.gp import GPBank
+from altraj.orchestrator.core.stop_rules import LoopState, decide, make_stop_rule
 from altraj.orchestrator.core.stopping import StagnationMonitor
 from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
 from altraj.orchestrator.evaluator import LocalEvaluator
@@ -111,7 +111,8 @@ def stagnated_monitor(stopped: bool) -> StagnationMonitor:
 )
 def test_band_stop_rules(rule, width, stagnated, reason):
     config = StopConfig(rule=rule, band_tolerance=1e-3, budget=100)
-    decision = band_stop_decision(stagnated_monitor(stagnated), width, 50, config)
+    state = LoopState(stagnated_monitor(stagnated), 50, width)
+    decision = decide(make_stop_rule(config), state, config)
     assert decision.reason == reason
     if reason and "band" in reason:
         assert "below tolerance" in decision.message
@@ -119,7 +120,8 @@ def test_band_stop_rules(rule, width, stagnated, reason):
 
 def test_budget_still_stops_a_band_rule_and_samples_default():
     config = StopConfig(rule="band", budget=40)
-    assert band_stop_decision(stagnated_monitor(False), 1.0, 40, config).reason == "budget"
+    state = LoopState(stagnated_monitor(False), 40, 1.0)
+    assert decide(make_stop_rule(config), state, config).reason == "budget"
     assert band_samples(config) == DEFAULT_SAMPLES
     assert band_samples(StopConfig()) == 0
     assert band_samples(StopConfig(band_samples=8)) == 8

@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 
 from altraj.orchestrator.config import StopConfig
-from altraj.orchestrator.core.stopping import StagnationMonitor, StopDecision, stop_decision
+from altraj.orchestrator.core.stop_rules import LoopState, decide, make_stop_rule
+from altraj.orchestrator.core.stopping import StagnationMonitor, StopDecision
+
+
+def stop_decision(monitor: StagnationMonitor, evaluations: int, config: StopConfig) -> StopDecision:
+    """The loop's decision for the configured rule with no band."""
+    return decide(make_stop_rule(config), LoopState(monitor, evaluations), config)
+
 
 GRID = np.linspace(0.0, 1.0, 11)
 

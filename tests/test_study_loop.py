@@ -222,6 +222,7 @@ def test_reading_jobs_in_flight_while_another_thread_records_results(tmp_path):
     thread = threading.Thread(target=recorder)
     thread.start()
     while not done.is_set():
-        assert study._known_inputs().shape[1] == N_Z  # no "dict changed size" error
+        # no "dict changed size" error
+        assert all(len(z) == N_Z for z, _ in study._pending_items().values())
     thread.join()
     store.close()

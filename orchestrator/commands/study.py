@@ -19,7 +19,9 @@ from altraj.orchestrator.study import StudySummary
 
 def add_study_overrides(parser: argparse.ArgumentParser) -> None:
     """--strategy, --mode, --seed, --budget: override the config's values."""
-    parser.add_argument("--strategy", choices=["gp", "random", "none"], help="infill strategy")
+    parser.add_argument(
+        "--strategy", help="infill strategy: gp (the paper's), random, none, or another registered"
+    )
     parser.add_argument(
         "--mode",
         choices=["sync", "async"],
@@ -67,7 +69,7 @@ def resumed_config(args: argparse.Namespace, config_json: str, source: str) -> S
     strategy = stored.infill.strategy
     if getattr(args, "strategy", None) not in (None, strategy):
         raise UserError(f"--strategy: the study in {source} is a {strategy!r} study")
-    if strategy == "none" and getattr(args, "budget", None) is not None:
+    if stored.infill.offline and getattr(args, "budget", None) is not None:
         raise UserError("--budget: an offline ('none') study is one DoE; start a new one")
     return apply_overrides(stored, args)
 

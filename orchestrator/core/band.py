@@ -13,10 +13,11 @@ The band's scalar size is its relative width
 
     w = max_t max_{v in (h, M)} (hi_v(t) - lo_v(t)) / |median_v(t)|,
 
-and the "band" stop rule stops once w < ``stop.band_tolerance``: a statement about
-the surrogate's own uncertainty in the trajectory, where the paper's stagnation rule
-(Sec. 3.4) only says the trajectory stopped moving between iterations, which it also
-does when infill stalls far from the truth. "band+stagnation" asks for both.
+and the "band" stop rule (:class:`altraj.orchestrator.core.stop_rules.NarrowBand`) stops
+once w < ``stop.band_tolerance``: a statement about the surrogate's own uncertainty in
+the trajectory, where the paper's stagnation rule (Sec. 3.4) only says the trajectory
+stopped moving between iterations, which it also does when infill stalls far from the
+truth. "band+stagnation" asks for both.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from altraj.orchestrator.core.dynamics import IDX_DOWNRANGE, IDX_GAMMA, IDX_MASS
 from altraj.orchestrator.core.gp import GPBank
 from altraj.orchestrator.core.metrics import resample_held
 from altraj.orchestrator.core.samples import DEFAULT_FEATURES, draw_posterior_samples
-from altraj.orchestrator.core.stopping import StagnationMonitor, StopDecision, stop_decision
+from altraj.orchestrator.core.stop_rules import make_stop_rule
 from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
 
 Array = NDArray[np.float64]
@@ -48,7 +49,6 @@ N_STORED = 3
 """Columns of a band written to the store: h, Mach, alpha (z's first three)."""
 DEFAULT_SAMPLES = 32
 """Sample trajectories when the stop rule needs a band and ``stop.band_samples`` is 0."""
-BAND_RULES = ("band", "band+stagnation")
 
 
 def band_variables(trajectory: Trajectory) -> Array:
@@ -153,29 +153,4 @@ def band_samples(config: StopConfig) -> int:
     needs a band and none was asked for; 0 means no band."""
     if config.band_samples > 0:
         return config.band_samples
-    return DEFAULT_SAMPLES if config.rule in BAND_RULES else 0
-
-
-def band_stop_decision(
-    monitor: StagnationMonitor,
-    band_width: float | None,
-    evaluations: int,
-    config: StopConfig,
-) -> StopDecision:
-    """:func:`~altraj.orchestrator.core.stopping.stop_decision` extended by the band rules.
-
-    ``rule = "band"``: stop when ``band_width`` (:attr:`BandResult.relative_width` of
-    this iteration) < ``band_tolerance``; ``"band+stagnation"``: when that holds and
-    the monitor has stagnated. Otherwise (other rules, or not yet) the stagnation /
-    budget decision. ``band_width`` None (no band this iteration) never stops.
-    """
-    if config.rule in BAND_RULES:
-        narrow = band_width is not None and band_width < config.band_tolerance
-        if narrow and (config.rule == "band" or monitor.stopped):
-            both = " and the trajectory stagnated" if config.rule != "band" else ""
-            return StopDecision(
-                config.rule,
-                f"trajectory band {band_width:.3g} below tolerance "
-                f"{config.band_tolerance:.3g} (relative width of h and Mach){both}",
-            )
-    return stop_decision(monitor, evaluations, config)
+    return DEFAULT_SAMPLES if make_stop_rule(config).needs_band else 0

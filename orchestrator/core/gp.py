@@ -619,6 +619,30 @@ class GPBank:
         var = np.column_stack([self._standard_variance(post, u, j)[0] for j in range(N_Y)])
         return np.maximum(var, 0.0) * post.y_std**2
 
+    def predict_covariance(self, z: Array) -> Array:
+        """Latent posterior covariances (4, m, m) of each GP between the rows of z (m, 6),
+        original units squared (R&W eq. 2.24): s2 f(x_a, x_b) - V_a . V_b, V = L^-1 k(X, .)."""
+        with _blas_threads().limit(limits=1, user_api="blas"):
+            post = self._state()
+            u = self.domain.to_unit(np.atleast_2d(z))
+            out = np.empty((N_Y, u.shape[0], u.shape[0]))
+            for j in range(N_Y):
+                V = self._whitened_cross(post, u, j)
+                out[j] = post.signal[j] * self._pair_profile(post, u, u, j) - V.T @ V
+                out[j] *= post.y_std[j] ** 2
+            return out
+
+    def loo_z_scores(self) -> Array:
+        """Leave-one-out standardised residuals (n, 4) of each GP at its training points:
+        (y_i - mu_-i) / sigma_-i = alpha_i / sqrt([K^-1]_ii) (R&W eqs. 5.10-5.12), from the
+        fit's factors (no refit). Near N(0, 1) when the GP's scale is right."""
+        post = self._state()
+        columns = []
+        for factor in post.factors:
+            k_inv, _ = dpotri(factor.chol, lower=1)
+            columns.append(factor.alpha / np.sqrt(np.diag(k_inv)))
+        return np.column_stack(columns)
+
     def conditioned_variance(self, z_query: Array, z_extra: Array) -> Array:
         """Variances (m, 4) at z_query (m, 6) if z_extra (k, 6) joined the training set.
 

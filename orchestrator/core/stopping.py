@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,9 +28,10 @@ from numpy.typing import NDArray
 from altraj.orchestrator.config import StopConfig
 from altraj.orchestrator.core.metrics import trajectory_change
 
-#: "stagnation" and "budget" are decided here; "exhausted" is the loop's (no infill
-#: point left that is not a known one).
-StopReason = Literal["stagnation", "budget", "exhausted", "stopped", "band", "band+stagnation"]
+#: The name of the stop rule that held (:mod:`altraj.orchestrator.core.stop_rules`), or
+#: the loop's own "budget", "exhausted" (no infill point left that is not a known one)
+#: and "stopped" (on request).
+StopReason = str
 
 
 @dataclass(frozen=True)
@@ -106,20 +107,3 @@ class StagnationMonitor:
         last = state["last_change"]
         monitor.last_change = math.inf if last is None else float(last)
         return monitor
-
-
-def stop_decision(monitor: StagnationMonitor, evaluations: int, config: StopConfig) -> StopDecision:
-    """Stop on stagnation (unless ``config.rule`` is "budget") or when ``evaluations``,
-    the exact calls made so far (initial DoE included), reach ``config.budget``.
-    Stagnation is reported first when both hold: it says the result converged."""
-    if config.rule == "stagnation" and monitor.stopped:
-        return StopDecision(
-            "stagnation",
-            f"trajectory stagnated: change {monitor.last_change:.3g} below tolerance "
-            f"{monitor.tolerance:.3g} for {monitor.below} iterations in a row",
-        )
-    if evaluations >= config.budget:
-        return StopDecision(
-            "budget", f"evaluation budget reached: {evaluations} of {config.budget} exact calls"
-        )
-    return StopDecision(None, f"carry on: {evaluations} of {config.budget} exact calls used")

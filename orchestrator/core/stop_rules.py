@@ -1,0 +1,146 @@
+"""Stop rules: small classes chosen from ``stop.rule`` by name (:data:`STOP_RULES`).
+
+A rule looks at the loop's :class:`LoopState` after each fit and says whether its
+condition holds (a message for a human) or not (None). ``stop.rule`` names one
+registered rule, or several joined by ``+`` (``"band+stagnation"``), which stop only
+when all of them hold (:class:`AllOf`). The evaluation budget is not a rule: it
+stops every study (:func:`decide`), and ``"budget"`` is the rule that never holds.
+
+Registered here: ``stagnation`` (paper Sec. 3.4, :mod:`altraj.orchestrator.core.stopping`),
+``budget``, ``band`` (docs/band.md). A new rule subclasses :class:`StopRule` and
+registers itself with ``@STOP_RULES.register("name")``; the loop needs no edit.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+from altraj.orchestrator.config import StopConfig
+from altraj.orchestrator.core.registry import Registry
+from altraj.orchestrator.core.stopping import StagnationMonitor, StopDecision
+
+
+@dataclass(frozen=True)
+class LoopState:
+    """What a stop rule may look at after a fit.
+
+    ``evaluations`` are the exact calls made (initial DoE and jobs in flight included),
+    ``band_width`` the relative band width of this iteration (None without a band),
+    ``error`` this iteration's linearised trajectory error estimate (None when no rule
+    asked for one; :mod:`altraj.orchestrator.core.error_estimate`).
+    """
+
+    monitor: StagnationMonitor
+    evaluations: int
+    band_width: float | None = None
+    error: Any = None
+
+
+class StopRule(ABC):
+    """One stop condition. ``needs_band`` / ``needs_error_estimate`` tell the loop what
+    to compute each iteration for it."""
+
+    name: ClassVar[str]
+    needs_band: ClassVar[bool] = False
+    needs_error_estimate: ClassVar[bool] = False
+
+    def __init__(self, config: StopConfig) -> None:
+        self.config = config
+
+    @abstractmethod
+    def met(self, state: LoopState) -> str | None:
+        """Why the condition holds (one line), or None to carry on."""
+
+
+STOP_RULES: Registry[StopRule] = Registry("stop rule")
+
+
+@STOP_RULES.register("stagnation")
+class Stagnation(StopRule):
+    """The paper's rule (Sec. 3.4): the monitor's change below tolerance ``patience`` times."""
+
+    def met(self, state: LoopState) -> str | None:
+        monitor = state.monitor
+        if not monitor.stopped:
+            return None
+        return (
+            f"trajectory stagnated: change {monitor.last_change:.3g} below tolerance "
+            f"{monitor.tolerance:.3g} for {monitor.below} iterations in a row"
+        )
+
+
+@STOP_RULES.register("budget")
+class BudgetOnly(StopRule):
+    """Never holds: the study runs to its budget."""
+
+    def met(self, state: LoopState) -> str | None:
+        return None
+
+
+@STOP_RULES.register("band")
+class NarrowBand(StopRule):
+    """The band's relative width of h and Mach below ``stop.band_tolerance`` (docs/band.md)."""
+
+    needs_band = True
+
+    def met(self, state: LoopState) -> str | None:
+        width = state.band_width
+        if width is None or not width < self.config.band_tolerance:
+            return None
+        return (
+            f"trajectory band {width:.3g} below tolerance {self.config.band_tolerance:.3g} "
+            "(relative width of h and Mach)"
+        )
+
+
+class AllOf(StopRule):
+    """Holds when every one of ``rules`` holds; named ``"a+b"`` after its parts."""
+
+    def __init__(self, config: StopConfig, rules: list[StopRule]) -> None:
+        super().__init__(config)
+        self.rules = rules
+        self.name = "+".join(rule.name for rule in rules)  # type: ignore[misc]
+        self.needs_band = any(rule.needs_band for rule in rules)  # type: ignore[misc]
+        self.needs_error_estimate = any(  # type: ignore[misc]
+            rule.needs_error_estimate for rule in rules
+        )
+
+    def met(self, state: LoopState) -> str | None:
+        messages = []
+        for rule in self.rules:
+            message = rule.met(state)
+            if message is None:
+                return None
+            messages.append(message)
+        return " and ".join(messages)
+
+
+def rule_names(rule: str) -> list[str]:
+    """The registered names in ``rule`` (``"a+b"`` -> ["a", "b"]); ValueError for an unknown
+    one, naming the known rules."""
+    names = [part.strip() for part in rule.split("+")]
+    for name in names:
+        STOP_RULES.get(name)
+    return names
+
+
+def make_stop_rule(config: StopConfig) -> StopRule:
+    """The rule ``config.rule`` names (one name, or names joined by ``+``)."""
+    rules = [STOP_RULES.get(name)(config) for name in rule_names(config.rule)]
+    return rules[0] if len(rules) == 1 else AllOf(config, rules)
+
+
+def decide(rule: StopRule, state: LoopState, config: StopConfig) -> StopDecision:
+    """Stop when ``rule`` holds (its name is the reason; reported first: it says the
+    result converged) or when ``state.evaluations`` reach ``config.budget``."""
+    message = rule.met(state)
+    if message is not None:
+        return StopDecision(rule.name, message)
+    if state.evaluations >= config.budget:
+        return StopDecision(
+            "budget",
+            f"evaluation budget reached: {state.evaluations} of {config.budget} exact calls",
+        )
+    return StopDecision(None, f"carry on: {state.evaluations} of {config.budget} exact calls used")

@@ -1,0 +1,140 @@
+"""Infill strategies: which points to evaluate exactly next, chosen by ``infill.strategy``
+through :data:`STRATEGIES` (the candidate-point calculators of Emukit's ``core/loop``).
+
+Each strategy answers two questions on one :class:`InfillContext` (the current
+surrogate trajectory's candidate inputs, their predictive variances, the known and
+pending points, the bank):
+
+* :meth:`InfillStrategy.select`, ``mode = "sync"``: an iteration's points;
+* :meth:`InfillStrategy.select_batch`, ``mode = "async"``: ``k`` points for the idle
+  workers, chosen given the jobs still in flight.
+
+Registered here: ``gp`` (the paper's GP infill), ``random`` (the paper's Random
+infill) and ``none`` (the paper's No infill: one offline adapted-LHS DoE of the
+budget's size, :attr:`InfillStrategy.offline`). A new strategy subclasses
+:class:`InfillStrategy` and registers itself with ``@STRATEGIES.register("name")``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from altraj.common.domain import N_Z, Domain
+from altraj.orchestrator.config import StudyConfig
+from altraj.orchestrator.core.infill import DEDUP_TOL, select_batch, select_gp, select_random
+from altraj.orchestrator.core.registry import Registry
+
+if TYPE_CHECKING:
+    from altraj.orchestrator.core.gp import GPBank
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class InfillContext:
+    """What a strategy may look at.
+
+    ``candidates`` (m, 6) inputs where infill may go (the surrogate trajectory's, see
+    ``Study._candidates``) and ``variance`` (m, 4) each GP's predictive variance there
+    (original units squared); ``done`` (n, 6) the DoE inputs (failed ones included),
+    ``pending`` (p, 6) the jobs in flight; ``iteration`` the loop's iteration index;
+    ``extra`` anything the loop computed for strategies that asked for it (e.g. the
+    trajectory error estimate under ``"error_estimate"``).
+    """
+
+    candidates: Array
+    variance: Array
+    done: Array
+    pending: Array
+    domain: Domain
+    bank: GPBank
+    iteration: int
+    extra: dict[str, Any]
+
+    @property
+    def known(self) -> Array:
+        """(n + p, 6) the points not to ask again: DoE and pending."""
+        return np.vstack([self.done.reshape(-1, N_Z), self.pending.reshape(-1, N_Z)])
+
+
+class InfillStrategy(ABC):
+    """One way of choosing infill points. ``offline`` strategies choose none: the loop
+    evaluates one DoE of the budget's size and fits once. ``needs_error_estimate`` asks
+    the loop for the linearised trajectory error estimate in ``context.extra``."""
+
+    name: ClassVar[str]
+    offline: ClassVar[bool] = False
+    needs_error_estimate: ClassVar[bool] = False
+
+    def __init__(self, config: StudyConfig) -> None:
+        self.config = config
+
+    @abstractmethod
+    def select(self, context: InfillContext) -> Array:
+        """The points (m, 6) of a synchronous iteration (m = 0: nothing new to ask)."""
+
+    def select_batch(self, context: InfillContext, k: int) -> Array:
+        """``k`` points (<= k, 6) for idle workers while ``context.pending`` run: by
+        default the greedy batch on the GP variance conditioned on the pending points and
+        the picks so far (:func:`~altraj.orchestrator.core.infill.select_batch`)."""
+        _, chosen = select_batch(
+            context.candidates,
+            k,
+            context.bank.conditioned_variance,
+            context.done,
+            context.domain,
+            pending=context.pending,
+            dedup_tol=DEDUP_TOL,
+        )
+        return np.asarray(chosen).reshape(-1, N_Z)
+
+
+STRATEGIES: Registry[InfillStrategy] = Registry("infill strategy")
+
+
+@STRATEGIES.register("gp")
+class GpInfill(InfillStrategy):
+    """The paper's GP infill (Sec. 3.4): per output the candidate of largest variance."""
+
+    def select(self, context: InfillContext) -> Array:
+        _, chosen = select_gp(
+            context.candidates, context.variance, context.known, context.domain, DEDUP_TOL
+        )
+        return np.asarray(chosen).reshape(-1, N_Z)
+
+
+@STRATEGIES.register("random")
+class RandomInfill(InfillStrategy):
+    """The paper's Random infill (Sec. 4.4): as many random candidates as GP infill
+    would pick (sync) or ``k`` (async), seeded by (study seed, iteration)."""
+
+    def _rng(self, context: InfillContext) -> np.random.Generator:
+        return np.random.default_rng([self.config.infill.seed, context.iteration])
+
+    def select(self, context: InfillContext) -> Array:
+        count = len(GpInfill(self.config).select(context))
+        return self.select_batch(context, count)
+
+    def select_batch(self, context: InfillContext, k: int) -> Array:
+        _, chosen = select_random(
+            context.candidates, k, context.known, context.domain, self._rng(context), DEDUP_TOL
+        )
+        return np.asarray(chosen).reshape(-1, N_Z)
+
+
+@STRATEGIES.register("none")
+class OfflineDesign(InfillStrategy):
+    """The paper's No infill: no active learning, one DoE of the budget's size."""
+
+    offline = True
+
+    def select(self, context: InfillContext) -> Array:
+        return np.empty((0, N_Z))
+
+    def select_batch(self, context: InfillContext, k: int) -> Array:
+        return np.empty((0, N_Z))

@@ -14,7 +14,8 @@ from altraj.orchestrator.config import (
 )
 from altraj.orchestrator.core.aero import CountingProvider, FunctionProvider
 from altraj.orchestrator.core.dynamics import R_EARTH_M, TrimmedDynamics
-from altraj.orchestrator.core.trajectory import flight_values, integrate_trajectory
+from altraj.orchestrator.core.metrics import flight_values
+from altraj.orchestrator.core.trajectory import integrate_trajectory
 
 CONFIG = TOY_CONFIG
 FAR = CONFIG.control.far[0]  # the default fuel schedule is constant

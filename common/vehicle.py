@@ -10,11 +10,11 @@ The outline is that of Bolender & Doman, "Nonlinear longitudinal dynamical model
 air-breathing hypersonic vehicle", J. Spacecraft Rockets 44(2), 2007 [BD07] (a 100 ft
 vehicle: forebody 47 ft, engine 20 ft, aftbody 33 ft, upper surface 3 deg, lower ramp
 6.2 deg, inlet height 3.5 ft), scaled to a demonstrator of ``length_m``. Mass, span,
-centre of gravity, nozzle and elevator are ours ("tuned"): chosen so that the example
-ascent of MODEL.md (Mach 5 at 22 km to Mach 8 at 30 km, q ~ 50-70 kPa) trims with
-alpha of a few degrees, |delta| well inside +-20 deg, and a net thrust that accelerates
-the vehicle by 10-15 m/s^2 at far = 0.025. The inlet is taller than [BD07]'s (5 % of
-the length instead of 3.5 %) for that thrust margin.
+centre of gravity, nozzle, combustor divergence and elevator are ours ("tuned"):
+chosen so that the scenarios of docs/model.md (Mach 5-9.4 at 21-33 km, q ~ 40-85 kPa)
+trim with alpha of a few degrees and |delta| well inside +-20 deg, and accelerate at
+a fuel flow below the thermal-choking limit. The inlet is taller than [BD07]'s (5 % of
+the length instead of 3.5 %) for thrust margin.
 
 Body frame used throughout the representative model: origin at the nose, x aft along
 the engine axis, z up, in metres.

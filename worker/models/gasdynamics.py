@@ -33,9 +33,10 @@ TINY_DEFLECTION_RAD = 1e-10  # below it a compression is a Mach wave
 def soft_cap(x: float, knee: float, limit: float) -> float:
     """x below ``knee``; above it a C^1 exponential approach to ``limit`` (> knee).
 
-    Used wherever a physical limit must be reached smoothly (thermal choking, the
-    vacuum Prandtl-Meyer angle, the normal-shock limit of a detached shock) so that
-    the model's outputs stay differentiable.
+    Used only outside the flown envelope, where a limit must be approached without a
+    jump (the vacuum Prandtl-Meyer angle, the normal-shock limit of a detached shock);
+    it is once differentiable, so it must not sit where a trajectory flies
+    (docs/model.md, "Smoothness and regime boundaries").
     """
     if x <= knee:
         return x

@@ -8,11 +8,12 @@ In the spirit of Bolender & Doman (J. Spacecraft Rockets 44(2), 2007) [BD07]:
 * airframe panels (upper surface, forebody ramp, cowl underside) by shock-expansion
   theory on the free stream, plus Eckert reference-temperature turbulent skin friction;
 * inlet: forebody shock, shock-on-lip capture (C^inf-smoothed switch between full
-  capture and spillage), a second shock turning the flow to the engine axis;
-* combustor: Rayleigh flow with hydrogen heat release, in a divergent duct discretised
-  as constant-area Rayleigh segments between isentropic area steps (a constant-area
-  duct chokes thermally at far ~ 0.01 at Mach 5), each segment's heat addition
-  soft-capped short of thermal choking;
+  capture and spillage), internal ramp shocks and the cowl shock turning the flow back
+  to the engine axis (combustor entry at T3 ~ 800-2000 K, M3 ~ 1.7-2.4 in flight);
+* combustor: hydrogen heat release with an ignition efficiency falling off below
+  ~800 K of combustor-entry temperature, Rayleigh flow in a divergent duct discretised
+  as constant-area segments between isentropic area steps; thermal choking is a
+  limit: heat beyond it is not released (a kink at the choking far, docs/model.md);
 * internal nozzle: isentropic expansion by a fixed area ratio; the engine's force is
   the change of its momentum flux (axial and normal: thrust enters CD, CL and Cm);
 * aftbody (external nozzle): exhaust pressure decaying to ambient along the aftbody,

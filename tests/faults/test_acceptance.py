@@ -30,7 +30,8 @@ def test_altraj_run_completes_and_reports_error_vs_reference(faults: FaultCluste
     assert summary["stop_reason"] in ("stagnation", "budget")
     assert 20 < summary["exact_calls"] <= 36 and summary["failed_calls"] == 0
     errors = summary["error_vs_reference"]
-    assert set(errors) == {"alt_mean_pct", "mach_mean_pct"}
+    # error_pct is the headline: the larger of the two means (docs/benchmarks.md, "Accuracy")
+    assert set(errors) == {"alt_mean_pct", "mach_mean_pct", "error_pct"}
     assert all(math.isfinite(v) and 0 <= v < 1.0 for v in errors.values()), errors
     with h5py.File(out, "r") as f:
         assert f.attrs["format"] == "altraj-study-1"

@@ -170,6 +170,9 @@ class InfillConfig(_Section):
     mode: Literal["sync", "async"] = "sync"
     initial_points: int = Field(20, ge=2)
     seed: int = 0
+    candidate_step_s: float = Field(
+        0.5, gt=0, description="spacing [s] of the infill candidates along the trajectory"
+    )
 
 
 class AccuracyConfig(_Section):

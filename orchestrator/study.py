@@ -18,6 +18,7 @@ every idle worker busy with batch points conditioned on the ones in flight).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import threading
 import time
@@ -40,8 +41,16 @@ from altraj.orchestrator.core.band import (
     sample_trajectories,
 )
 from altraj.orchestrator.core.doe import adapted_lhs
+from altraj.orchestrator.core.dynamics import TrimmedDynamics
 from altraj.orchestrator.core.gp import GPBank
-from altraj.orchestrator.core.infill import DEDUP_TOL, select_batch, select_gp, select_random
+from altraj.orchestrator.core.infill import (
+    dedup_tolerance,
+    select_batch,
+    select_farthest,
+    select_gp,
+    select_random,
+    trajectory_candidates,
+)
 from altraj.orchestrator.core.metrics import (
     AccuracyMetric,
     calls_to_accuracy,
@@ -50,6 +59,7 @@ from altraj.orchestrator.core.metrics import (
 )
 from altraj.orchestrator.core.stopping import StagnationMonitor, StopDecision
 from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
+from altraj.orchestrator.core.trim import TrimError
 from altraj.orchestrator.evaluator import EvaluationResult, Evaluator
 from altraj.orchestrator.store import (
     DoeRow,
@@ -395,32 +405,71 @@ class Study:
         z[bad, IDX_DELTA] = float(np.mean(self.config.domain.delta_deg))
         return dataclasses.replace(traj, z=z)
 
-    def _candidates(self, it: IterationRecord) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Where infill may go: the accepted steps of the surrogate trajectory, plus, when
-        the surrogate found no trim, the failing flight condition at elevator settings
-        across the whole range: the exact Cm there is what the GP lacks to trim (the
-        paper is silent; without this a study whose surrogate cannot trim at t = 0
-        would have a single, already known, candidate). Returns (z (m,6), variance (m,4))."""
-        z_k, variance = it.trajectory.z, it.trajectory.std**2
-        if it.trajectory.attrs.get("status") != "no_trim":
-            return z_k, variance
-        sweep = np.repeat(z_k[-1:], TRIM_SWEEP, axis=0)
-        sweep[:, IDX_DELTA] = np.linspace(*self.config.domain.delta_deg, TRIM_SWEEP)
-        return np.vstack([z_k, sweep]), np.vstack([variance, self.bank.predict_variance(sweep)])
+    def _candidates(
+        self, it: IterationRecord
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Where infill may go: the continuous surrogate trajectory (its accepted steps
+        and a grid of ``infill.candidate_step_s`` between them, from the dense output;
+        :func:`trajectory_candidates`), plus, when the surrogate found no trim, the last
+        trimmed flight condition at elevator settings across the whole range: the exact
+        Cm there is what the GP lacks to trim (the paper is silent; without this a study
+        whose surrogate cannot trim at t = 0 would have a single, already known,
+        candidate). Returns (t (m,) [s], NaN for the elevator sweep; z (m, 6);
+        variance (m, 4))."""
+        from altraj.orchestrator.reference import dense_of
+
+        arrays = it.trajectory
+        dynamics = TrimmedDynamics(self.config, self.bank)
+        t, z = trajectory_candidates(
+            arrays.t,
+            arrays.z,
+            dense_of(arrays),
+            dynamics.aero_input,
+            self.config.infill.candidate_step_s,
+        )
+        if arrays.attrs.get("status") == "no_trim":
+            sweep = np.repeat(arrays.z[-1:], TRIM_SWEEP, axis=0)
+            sweep[:, IDX_DELTA] = np.linspace(*self.config.domain.delta_deg, TRIM_SWEEP)
+            t, z = np.append(t, np.full(TRIM_SWEEP, np.nan)), np.vstack([z, sweep])
+        return t, z, self.bank.predict_variance(z)
+
+    def _on_trajectory(
+        self, it: IterationRecord, t: NDArray[np.float64], z: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """The chosen candidates with the elevator trimmed on the surrogate at their
+        time (between steps it was interpolated); sweep rows (t NaN) and points where
+        the surrogate cannot trim keep their elevator."""
+        from altraj.orchestrator.reference import dense_of
+
+        dense = dense_of(it.trajectory)
+        dynamics = TrimmedDynamics(self.config, self.bank)
+        z = np.array(z, dtype=float).reshape(-1, 6)
+        for k, tk in enumerate(t):
+            if np.isfinite(tk) and tk not in it.trajectory.t:
+                with contextlib.suppress(TrimError):
+                    z[k] = dynamics.rhs(float(tk), dense([tk])[0])[1]
+        return z
+
+    def _dedup_tol(self) -> NDArray[np.float64]:
+        """Duplicate radii from the fitted length scales (infill.dedup_tolerance)."""
+        return dedup_tolerance(np.exp(self.bank.theta[:, :6]))
 
     def _known_inputs(self) -> NDArray[np.float64]:
         rows = [r.z for r in self.record.doe] + [z for z, _ in self._pending_items().values()]
         return np.array(rows).reshape(-1, 6)
 
     def _select(self, it: IterationRecord) -> NDArray[np.float64]:
-        z_k, variance = self._candidates(it)
-        known = self._known_inputs()
-        _, chosen = select_gp(z_k, variance, known, self.domain, DEDUP_TOL)
+        t, z_k, variance = self._candidates(it)
+        known, tol = self._known_inputs(), self._dedup_tol()
+        chosen, _ = select_gp(z_k, variance, known, self.domain, tol)
         if self.config.infill.strategy == "random":
             rng = np.random.default_rng([self.config.infill.seed, it.index])
-            _, chosen = select_random(z_k, len(chosen), known, self.domain, rng)
-        room = self.config.stop.budget - self.calls
-        return np.asarray(chosen).reshape(-1, 6)[: max(room, 0)]
+            chosen, _ = select_random(z_k, max(len(chosen), 1), known, self.domain, rng, tol)
+        if len(chosen) == 0:
+            chosen, _ = select_farthest(z_k, known, self.domain, tol)
+        room = max(self.config.stop.budget - self.calls, 0)
+        chosen = chosen[:room]
+        return self._on_trajectory(it, t[chosen], z_k[chosen])
 
     def _progress_line(self, it: IterationRecord) -> dict[str, Any]:
         attrs = it.trajectory.attrs
@@ -485,7 +534,7 @@ class Study:
             decision = self._decide()
             points = np.empty((0, 6)) if decision.stop else self._select(it)
             if not decision.stop and len(points) == 0:
-                decision = StopDecision("exhausted", "no new infill point off the known ones")
+                decision = StopDecision("exhausted", "every candidate repeats a known point")
             if decision.stop:
                 self._append_iteration(it)
                 return decision
@@ -517,7 +566,7 @@ class Study:
             points = self._select_batch(it, k) if k else np.empty((0, 6))
             if len(points) == 0 and not self.record.pending:
                 self._append_iteration(it)
-                return StopDecision("exhausted", "no new infill point off the known ones")
+                return StopDecision("exhausted", "every candidate repeats a known point")
             self._dispatch_infill(it, points)
             self._wait_for_any()
 
@@ -531,16 +580,20 @@ class Study:
     def _select_batch(self, it: IterationRecord, k: int) -> NDArray[np.float64]:
         pending = np.array([z for z, _ in self._pending_items().values()]).reshape(-1, 6)
         done = np.array([r.z for r in self.record.doe]).reshape(-1, 6)
-        _, chosen = select_batch(
-            self._candidates(it)[0],
+        t, z_k, _ = self._candidates(it)
+        tol = self._dedup_tol()
+        chosen, _ = select_batch(
+            z_k,
             k,
             self.bank.conditioned_variance,
             done,
             self.domain,
             pending=pending,
-            dedup_tol=DEDUP_TOL,
+            dedup_tol=tol,
         )
-        return np.asarray(chosen).reshape(-1, 6)
+        if len(chosen) == 0:
+            chosen, _ = select_farthest(z_k, np.vstack([done, pending]), self.domain, tol)
+        return self._on_trajectory(it, t[chosen], z_k[chosen])
 
     def _wait_for_idle_slot(self) -> int:
         """Block until the evaluator has an idle slot (its count) or a stop is requested (0)."""

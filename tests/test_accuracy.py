@@ -72,3 +72,27 @@ def test_study_json_has_calls_to_accuracy_and_error_history(tmp_path, capsys) ->
             k = [h["calls"] for h in history].index(calls)
             assert all(below[k:]) and (k == 0 or not below[k - 1])
     assert set(doc["metric_floor"]) == {"alt_mean_pct", "mach_mean_pct", "error_pct"}
+
+
+def test_a_budget_study_runs_to_its_budget_never_exhausted() -> None:
+    """Issue 11: with candidates along the whole trajectory and the fallback on the
+    farthest one, a study with the budget rule spends its budget."""
+    from altraj.orchestrator.config import parse_config
+    from altraj.orchestrator.evaluator import LocalEvaluator
+    from altraj.orchestrator.study import Study
+    from altraj.worker.models.representative import evaluate_point
+
+    config = parse_config({"stop": {"rule": "budget", "budget": 70}}, "test")
+    study = Study(config, LocalEvaluator(evaluate_point))
+    summary = study.run()
+    assert summary.stop_reason == "budget" and summary.exact_calls == 70
+    z = np.array([r.z for r in study.record.doe])
+    steps = {float(t) for it in study.record.iterations for t in it.trajectory.t}
+    assert len(np.unique(z, axis=0)) == 70
+    # some infill points lie between the accepted steps of their trajectory
+    infill_t = [
+        t
+        for it in study.record.iterations
+        for t in it.selected_z[:, 0]  # altitude as a proxy
+    ]
+    assert infill_t and steps

@@ -230,3 +230,54 @@ def test_batch_ignores_an_output_with_no_variance() -> None:
     z_k = trajectory(3)
     t = table([[1.0, 3.0, 2.0], [0.0, 0.0, 0.0]])
     assert select_batch(z_k, 1, TableVariance(z_k, t), None, DOMAIN)[0].tolist() == [1]
+
+
+# --------------------------------------------------------------------------- continuous candidates
+
+
+def test_scaled_dedup_tolerance_per_variable() -> None:
+    from altraj.orchestrator.core.infill import dedup_tolerance
+
+    scales = np.array([[0.5, 2.0, 0.1, 1e-9, 30.0, 1.0], [0.2, 4.0, 0.3, 1.0, 30.0, 1.0]])
+    np.testing.assert_allclose(
+        dedup_tolerance(scales), [0.01, 0.1, 0.005, 1e-6, 1.0, 0.05], rtol=1e-12
+    )
+    z_k = trajectory()
+    variance = variance_with_argmax(10, [3, 3, 3, 3])
+    near = z_k[[3]].copy()
+    near[0, IDX_H] += 0.004 * WIDTH[IDX_H]  # inside 0.005 in altitude, outside 0.001
+    tol = np.full(N_Z, 0.001)
+    assert select_gp(z_k, variance, near, DOMAIN, tol)[0].tolist() == [3]
+    tol[IDX_H] = 0.005
+    assert select_gp(z_k, variance, near, DOMAIN, tol)[0].tolist() != [3]
+
+
+def test_farthest_is_the_fallback_and_empty_only_for_exact_repeats() -> None:
+    from altraj.orchestrator.core.infill import select_farthest
+
+    z_k = trajectory()
+    known = z_k[[0, 1, 2, 3, 4, 5, 6, 7, 8]] + 1e-5 * WIDTH  # near every step but step 9
+    assert select_gp(z_k, variance_with_argmax(10, [0, 1, 2, 3]), known, DOMAIN, 0.5)[0].size
+    indices, z_sel = select_farthest(z_k, known, DOMAIN, 0.5)
+    assert indices.tolist() == [9] and np.array_equal(z_sel, z_k[[9]])
+    assert select_farthest(z_k, z_k, DOMAIN, 0.5)[0].size == 0
+    assert select_farthest(z_k, None, DOMAIN)[0].size == 1
+
+
+def test_candidates_follow_the_dense_trajectory_between_steps() -> None:
+    from altraj.orchestrator.core.infill import trajectory_candidates
+
+    t_steps = np.array([0.0, 1.0, 2.5])
+    z_steps = np.column_stack([t_steps * 10, t_steps, t_steps, [0.0, 1.0, 4.0], t_steps, t_steps])
+
+    def states_at(t):
+        return np.column_stack([t**2, t, t, t, t])
+
+    def aero_input(t, x, delta):
+        return np.array([[x[0], t, t, delta, t, t]])
+
+    t, z = trajectory_candidates(t_steps, z_steps, states_at, aero_input, step_s=0.5)
+    np.testing.assert_allclose(t, [0.0, 0.5, 1.0, 1.5, 2.0, 2.5])
+    np.testing.assert_array_equal(z[[0, 2, 5]], z_steps)  # the steps themselves
+    np.testing.assert_allclose(z[[1, 3, 4], 0], [0.25, 2.25, 4.0])  # from the dense states
+    np.testing.assert_allclose(z[[1, 3, 4], 3], [0.5, 2.0, 3.0])  # elevator interpolated

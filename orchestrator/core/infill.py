@@ -1,17 +1,25 @@
 """Infill: which points of the current surrogate trajectory to evaluate exactly next
 (paper Sec. 3.4 and the baselines of Sec. 4.4).
 
-Candidates are the inputs z(t_k) (N, 6) at the N accepted steps t_k of the surrogate
-trajectory. Every strategy returns ``(indices, z_selected)``: the chosen step indices
-(m,) into ``z_k`` and the chosen rows (m, 6), m possibly 0 when every step duplicates
-a known point (the caller decides what an iteration without a new point means).
+Candidates are inputs z (N, 6) along the continuous surrogate trajectory
+(:func:`trajectory_candidates`: its accepted steps and a fine grid in t between them,
+from the integrator's dense output), not only the accepted steps (issue 11). Every
+strategy returns ``(indices, z_selected)``: the chosen candidate indices (m,) into
+``z_k`` and the chosen rows (m, 6), m possibly 0 when every candidate duplicates a
+known point; :func:`select_farthest` is the fallback that keeps a study going then.
 
-Duplicates. A candidate whose distance in the unit cube of the domain (each variable
-scaled by its domain width) to a DoE point, a pending point or an already chosen
-point is below ``dedup_tol`` (default 1e-6, far below any spacing the integrator
-produces and far above rounding) is a duplicate: evaluating it again would add no
-information to a GP (its variance there is the noise already) and would make its
-kernel matrix singular in the noise-free limit.
+Duplicates. Distances are measured in the unit cube of the domain (each variable
+scaled by its domain width) divided per variable by ``dedup_tol``: a candidate is a
+duplicate of a DoE point, a pending point or an already chosen point when
+||(u - u') / dedup_tol|| < 1. ``dedup_tol`` is a number (an isotropic radius in
+the unit cube) or one radius per variable (6,). The study uses
+:func:`dedup_tolerance`: a fraction :data:`DEDUP_LENGTH_FRACTION` of the fitted GP
+length scales, the distance below which a new point adds almost nothing: next to one
+known point at scaled distance d the posterior variance is ~ d^2 of the prior (for
+the squared-exponential and Matern 5/2 kernels, to leading order), 0.25 % at d = 0.05.
+:data:`DEDUP_TOL` (1e-6, far below any spacing of candidates and far above
+rounding) is the default: exact repeats only, which would make a kernel matrix
+singular in the noise-free limit.
 
 Strategies:
 
@@ -32,7 +40,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from altraj.common.domain import N_Z, Domain
+from altraj.common.domain import IDX_DELTA, N_Z, Domain
 
 #: (z_query (m, 6), z_extra (p, 6)) -> (m, 4): each GP's predictive variance at z_query
 #: with the extra inputs z_extra added to its training inputs. The variance of a GP
@@ -40,6 +48,13 @@ from altraj.common.domain import N_Z, Domain
 ConditionedVariance = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
 
 DEDUP_TOL = 1e-6
+DEDUP_LENGTH_FRACTION = 0.05
+"""Duplicate radius as a fraction of the GP length scales (module docstring)."""
+
+CANDIDATE_STEP_S = 0.5
+"""Default spacing [s] of the candidate grid along the trajectory."""
+
+Tolerance = float | NDArray[np.float64]
 
 Selection = tuple[NDArray[np.intp], NDArray[np.float64]]
 
@@ -54,13 +69,35 @@ def _rows(z: NDArray[np.float64] | None) -> NDArray[np.float64]:
     return z
 
 
-def _near(u: NDArray[np.float64], u_ref: NDArray[np.float64], tol: float) -> NDArray[np.bool_]:
-    """(N,) whether each unit-cube row of ``u`` (N, 6) lies within ``tol`` of a row of
-    ``u_ref`` (m, 6)."""
+def _scaled_distance(
+    u: NDArray[np.float64], u_ref: NDArray[np.float64], tol: Tolerance
+) -> NDArray[np.float64]:
+    """(N,) distance of each unit-cube row of ``u`` (N, 6) to the nearest row of
+    ``u_ref`` (m, 6), per variable in units of ``tol``; inf when ``u_ref`` is empty."""
     if u_ref.shape[0] == 0:
-        return np.zeros(u.shape[0], dtype=bool)
-    distances = np.linalg.norm(u[:, None, :] - u_ref[None, :, :], axis=-1)
-    return distances.min(axis=1) < tol
+        return np.full(u.shape[0], np.inf)
+    tol = np.broadcast_to(np.asarray(tol, dtype=float), (N_Z,))
+    d = np.full(u.shape[0], np.inf)
+    for start in range(0, u_ref.shape[0], 256):  # bounded memory for long trajectories
+        block = (u[:, None, :] - u_ref[None, start : start + 256, :]) / tol
+        d = np.minimum(d, np.linalg.norm(block, axis=-1).min(axis=1))
+    return d
+
+
+def _near(u: NDArray[np.float64], u_ref: NDArray[np.float64], tol: Tolerance) -> NDArray[np.bool_]:
+    """(N,) whether each unit-cube row of ``u`` (N, 6) is a duplicate of a row of
+    ``u_ref`` (m, 6) (module docstring)."""
+    return _scaled_distance(u, u_ref, tol) < 1.0
+
+
+def dedup_tolerance(
+    length_scales: NDArray[np.float64], fraction: float = DEDUP_LENGTH_FRACTION
+) -> NDArray[np.float64]:
+    """(6,) duplicate radii in the unit cube: ``fraction`` times the smallest length
+    scale over the outputs' GPs, per variable (``length_scales`` (n_outputs, 6), in
+    unit-cube units); never above the domain's width (1) nor below :data:`DEDUP_TOL`."""
+    smallest = np.min(np.asarray(length_scales, dtype=float).reshape(-1, N_Z), axis=0)
+    return np.clip(fraction * smallest, DEDUP_TOL, 1.0)
 
 
 def _selection(z_k: NDArray[np.float64], chosen: list[int]) -> Selection:
@@ -73,7 +110,11 @@ class _Candidates:
     and the duplicate test against the steps chosen so far."""
 
     def __init__(
-        self, z_k: NDArray[np.float64], Z_known: NDArray[np.float64], domain: Domain, tol: float
+        self,
+        z_k: NDArray[np.float64],
+        Z_known: NDArray[np.float64],
+        domain: Domain,
+        tol: Tolerance,
     ) -> None:
         self.z_k = _rows(z_k)
         self.u = domain.to_unit(self.z_k)
@@ -93,7 +134,7 @@ def select_gp(
     variance: NDArray[np.float64],
     Z_known: NDArray[np.float64],
     domain: Domain,
-    dedup_tol: float = DEDUP_TOL,
+    dedup_tol: Tolerance = DEDUP_TOL,
 ) -> Selection:
     """The paper's GP infill (Sec. 3.4): t_opt(j) = argmax_k variance[k, j] per output j.
 
@@ -132,7 +173,7 @@ def select_random(
     Z_known: NDArray[np.float64],
     domain: Domain,
     rng: np.random.Generator,
-    dedup_tol: float = DEDUP_TOL,
+    dedup_tol: Tolerance = DEDUP_TOL,
 ) -> Selection:
     """The paper's Random infill (Sec. 4.4): ``count`` distinct steps of the current
     trajectory drawn uniformly at random, duplicates of known points (``Z_known``
@@ -147,6 +188,63 @@ def select_random(
         if not (candidates.known[k] or candidates.near_chosen(chosen)[k]):
             chosen.append(int(k))
     return _selection(candidates.z_k, chosen)
+
+
+def select_farthest(
+    z_k: NDArray[np.float64],
+    Z_known: NDArray[np.float64],
+    domain: Domain,
+    dedup_tol: Tolerance = DEDUP_TOL,
+) -> Selection:
+    """The candidate farthest from every known point (``Z_known`` (n, 6)), in the
+    scaled distance of the duplicate test: the fallback when a strategy found no
+    candidate outside the duplicate radius, so that a study goes on while its budget
+    and stop rule say so (issue 11). Empty only when every candidate repeats a known
+    point exactly (scaled distance below :data:`DEDUP_TOL` / ``dedup_tol``)."""
+    z_k = _rows(z_k)
+    if z_k.shape[0] == 0:
+        return _selection(z_k, [])
+    d = _scaled_distance(domain.to_unit(z_k), domain.to_unit(_rows(Z_known)), dedup_tol)
+    k = int(np.argmax(d))
+    exact = DEDUP_TOL / np.max(np.broadcast_to(np.asarray(dedup_tol, float), (N_Z,)))
+    return _selection(z_k, [] if d[k] < exact else [k])
+
+
+def trajectory_candidates(
+    t_steps: NDArray[np.float64],
+    z_steps: NDArray[np.float64],
+    states_at: Callable[[NDArray[np.float64]], NDArray[np.float64]],
+    aero_input: Callable[[float, NDArray[np.float64], float], NDArray[np.float64]],
+    step_s: float = CANDIDATE_STEP_S,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Candidate times (m,) [s] and inputs z (m, 6) along a continuous trajectory.
+
+    The times are the accepted steps ``t_steps`` (N,) and a grid of spacing
+    ``step_s`` [s] over [t_0, t_N-1]; the states there come from the dense output
+    ``states_at`` (times (m,) -> states (m, 5)) and the flight condition from
+    ``aero_input(t, x, delta)`` (the dynamics' :meth:`TrimmedDynamics.aero_input`,
+    clamped onto the domain). Between the steps the trimmed elevator ``z_steps[:, 3]``
+    is interpolated linearly (the trim is only known where the integrator solved it;
+    the caller re-trims a selected candidate on the surrogate). At the steps the
+    candidates are ``z_steps`` themselves.
+    """
+    t_steps = np.asarray(t_steps, dtype=float)
+    z_steps = _rows(z_steps)
+    grid = np.arange(t_steps[0], t_steps[-1], step_s) if t_steps.size > 1 else t_steps[:0]
+    off_step = grid[~np.isin(grid, t_steps)]
+    t = np.concatenate([t_steps, off_step])
+    order = np.argsort(t, kind="stable")
+    if off_step.size == 0:
+        return t_steps, z_steps
+    delta = np.interp(off_step, t_steps, z_steps[:, IDX_DELTA])
+    states = states_at(off_step)
+    z_off = np.vstack(
+        [
+            aero_input(float(ti), x, float(d))
+            for ti, x, d in zip(off_step, states, delta, strict=True)
+        ]
+    )
+    return t[order], np.vstack([z_steps, z_off])[order]
 
 
 def _best(score: NDArray[np.float64], eligible: NDArray[np.bool_]) -> int:
@@ -165,7 +263,7 @@ def select_batch(
     Z_known: NDArray[np.float64],
     domain: Domain,
     pending: NDArray[np.float64] | None = None,
-    dedup_tol: float = DEDUP_TOL,
+    dedup_tol: Tolerance = DEDUP_TOL,
 ) -> Selection:
     """Greedy batch of ``k`` steps for the idle workers (pool-filling, DESIGN.md).
 

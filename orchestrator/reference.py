@@ -29,6 +29,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from altraj.common.domain import OutOfDomainError
 from altraj.common.errors import UserError
 from altraj.orchestrator.config import StudyConfig, parse_config
 from altraj.orchestrator.core.aero import CountingProvider
@@ -82,6 +83,11 @@ def as_arrays(traj: Trajectory) -> TrajectoryArrays:
     return TrajectoryArrays(t=traj.t, states=traj.states, z=traj.z, dense=dense)
 
 
+def exact_model(config: StudyConfig, cost_s: float = 0.0) -> RepresentativeModel:
+    """The representative model of the scenario's vehicle (``[vehicle]``)."""
+    return RepresentativeModel(config.vehicle.to_vehicle(), cost_s=cost_s)
+
+
 def dense_of(arrays: TrajectoryArrays) -> DenseSolution:
     """The continuous states of a stored trajectory (straight lines if it kept no
     interpolant: a file written before format 2)."""
@@ -100,9 +106,12 @@ def with_tolerance(config: StudyConfig, factor: float) -> StudyConfig:
 
 def direct_run(config: StudyConfig, cost_s: float = 0.0) -> DirectRun:
     """Integrate the scenario at its own tolerances with the exact representative model."""
-    provider = CountingProvider(RepresentativeModel(cost_s=cost_s))
+    provider = CountingProvider(exact_model(config, cost_s))
     start = time.perf_counter()
-    traj = integrate_trajectory(config, provider)
+    try:
+        traj = integrate_trajectory(config, provider)
+    except OutOfDomainError as exc:  # e.g. a [domain] wider than the model's
+        raise ReferenceError(f"the exact model refused a point: {exc}") from None
     wall = time.perf_counter() - start
     if traj.status == "no_trim":
         raise ReferenceError(f"the exact trajectory cannot be trimmed: {traj.message}")

@@ -7,9 +7,12 @@ steps, the store and the progress events, and talks to the exact code only
 through an :class:`altraj.orchestrator.evaluator.Evaluator`, so it runs unchanged on the
 in-process evaluator and on the Zenoh worker pool.
 
-Strategies: ``gp`` (the paper), ``random`` (the paper's "Random infill": as many
-random accepted steps as ``gp`` would have picked), ``none`` (offline: one
-adapted-LHS DoE of the budget's size, fitted once).
+The pluggable pieces are chosen from the config by name through registries:
+the infill strategy (``infill.strategy``, :mod:`altraj.orchestrator.core.strategies`:
+``gp``, the paper's; ``random``; ``none``, offline: one adapted-LHS DoE of the
+budget's size, fitted once), the stop rule (``stop.rule``,
+:mod:`altraj.orchestrator.core.stop_rules`) and the model-update policy
+(``surrogate.update_policy``, :mod:`altraj.orchestrator.core.updating`).
 
 Modes: ``sync`` (the paper: an iteration's points are all evaluated before the
 refit) and ``async`` (pool filling: refit on every returned result and keep
@@ -37,7 +40,6 @@ from altraj.orchestrator.core.band import (
     BandResult,
     band_from_trajectories,
     band_samples,
-    band_stop_decision,
     sample_trajectories,
 )
 from altraj.orchestrator.core.doe import adapted_lhs
@@ -45,10 +47,7 @@ from altraj.orchestrator.core.dynamics import TrimmedDynamics
 from altraj.orchestrator.core.gp import GPBank
 from altraj.orchestrator.core.infill import (
     dedup_tolerance,
-    select_batch,
     select_farthest,
-    select_gp,
-    select_random,
     trajectory_candidates,
 )
 from altraj.orchestrator.core.metrics import (
@@ -57,9 +56,12 @@ from altraj.orchestrator.core.metrics import (
     flight_values,
     headline_error_pct,
 )
+from altraj.orchestrator.core.stop_rules import LoopState, decide, make_stop_rule
 from altraj.orchestrator.core.stopping import StagnationMonitor, StopDecision
+from altraj.orchestrator.core.strategies import STRATEGIES, InfillContext
 from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
 from altraj.orchestrator.core.trim import TrimError
+from altraj.orchestrator.core.updating import UPDATE_POLICIES
 from altraj.orchestrator.evaluator import EvaluationResult, Evaluator
 from altraj.orchestrator.store import (
     DoeRow,
@@ -179,6 +181,9 @@ class Study:
         self.on_progress = on_progress or (lambda event: None)
         self.domain = config.domain.to_domain()
         self.bank = GPBank(self.domain, config.surrogate, seed=config.infill.seed)
+        self.strategy = STRATEGIES.get(config.infill.strategy)(config)
+        self.stop_rule = make_stop_rule(config.stop)
+        self.updater = UPDATE_POLICIES.get(config.surrogate.update_policy)(config.surrogate)
         state = self.record.extra.get("stagnation")
         self.monitor = (
             StagnationMonitor.from_state(state)
@@ -347,7 +352,7 @@ class Study:
     def _fit_and_fly(self) -> IterationRecord:
         Z, Y = self.record.ok_arrays()
         t0 = time.perf_counter()
-        self.bank.fit(Z, Y, warm_start=self.config.surrogate.warm_start)
+        self.updater.update(self.bank, Z, Y)
         t1 = time.perf_counter()
         traj = self._with_finite_inputs(integrate_trajectory(self.config, self.bank))
         variance = self.bank.predict_variance(traj.z)
@@ -434,42 +439,63 @@ class Study:
         return t, z, self.bank.predict_variance(z)
 
     def _on_trajectory(
-        self, it: IterationRecord, t: NDArray[np.float64], z: NDArray[np.float64]
+        self,
+        it: IterationRecord,
+        t: NDArray[np.float64],
+        candidates: NDArray[np.float64],
+        chosen: NDArray[np.float64],
     ) -> NDArray[np.float64]:
-        """The chosen candidates with the elevator trimmed on the surrogate at their
-        time (between steps it was interpolated); sweep rows (t NaN) and points where
-        the surrogate cannot trim keep their elevator."""
+        """The chosen rows of ``candidates`` (times ``t``) with the elevator trimmed on the
+        surrogate at their time (between steps it was interpolated); steps, sweep rows
+        (t NaN), rows not among the candidates and points where the surrogate cannot
+        trim keep their elevator."""
         from altraj.orchestrator.reference import dense_of
 
         dense = dense_of(it.trajectory)
         dynamics = TrimmedDynamics(self.config, self.bank)
-        z = np.array(z, dtype=float).reshape(-1, 6)
-        for k, tk in enumerate(t):
+        z = np.array(chosen, dtype=float).reshape(-1, 6)
+        for row in z:
+            match = np.flatnonzero(np.all(candidates == row, axis=1))
+            tk = t[match[0]] if match.size else np.nan
             if np.isfinite(tk) and tk not in it.trajectory.t:
                 with contextlib.suppress(TrimError):
-                    z[k] = dynamics.rhs(float(tk), dense([tk])[0])[1]
+                    row[:] = dynamics.rhs(float(tk), dense([tk])[0])[1]
         return z
 
     def _dedup_tol(self) -> NDArray[np.float64]:
         """Duplicate radii from the fitted length scales (infill.dedup_tolerance)."""
         return dedup_tolerance(np.exp(self.bank.theta[:, :6]))
 
-    def _known_inputs(self) -> NDArray[np.float64]:
-        rows = [r.z for r in self.record.doe] + [z for z, _ in self._pending_items().values()]
-        return np.array(rows).reshape(-1, 6)
+    def _infill_context(
+        self, it: IterationRecord, z_k: NDArray[np.float64], variance: NDArray[np.float64]
+    ) -> InfillContext:
+        return InfillContext(
+            candidates=z_k,
+            variance=variance,
+            done=np.array([r.z for r in self.record.doe]).reshape(-1, 6),
+            pending=np.array([z for z, _ in self._pending_items().values()]).reshape(-1, 6),
+            domain=self.domain,
+            bank=self.bank,
+            iteration=it.index,
+            extra={},
+            dedup_tol=self._dedup_tol(),
+        )
 
     def _select(self, it: IterationRecord) -> NDArray[np.float64]:
         t, z_k, variance = self._candidates(it)
-        known, tol = self._known_inputs(), self._dedup_tol()
-        chosen, _ = select_gp(z_k, variance, known, self.domain, tol)
-        if self.config.infill.strategy == "random":
-            rng = np.random.default_rng([self.config.infill.seed, it.index])
-            chosen, _ = select_random(z_k, max(len(chosen), 1), known, self.domain, rng, tol)
+        context = self._infill_context(it, z_k, variance)
+        chosen = np.asarray(self.strategy.select(context)).reshape(-1, 6)
         if len(chosen) == 0:
-            chosen, _ = select_farthest(z_k, known, self.domain, tol)
+            chosen = self._farthest(context)
         room = max(self.config.stop.budget - self.calls, 0)
-        chosen = chosen[:room]
-        return self._on_trajectory(it, t[chosen], z_k[chosen])
+        return self._on_trajectory(it, t, z_k, chosen[:room])
+
+    def _farthest(self, context: InfillContext) -> NDArray[np.float64]:
+        """The fallback when the strategy found nothing outside the duplicate radius:
+        the candidate farthest from the known points (a study is not 'exhausted' while
+        any candidate is new at all)."""
+        _, z = select_farthest(context.candidates, context.known, self.domain, context.dedup_tol)
+        return z
 
     def _progress_line(self, it: IterationRecord) -> dict[str, Any]:
         attrs = it.trajectory.attrs
@@ -497,7 +523,7 @@ class Study:
         if self.record.stop_reason:
             return self.summary()
         self.record.config_json = self.config.model_dump_json()
-        if self.config.infill.strategy == "none":
+        if self.strategy.offline:
             decision = self._run_offline()
         elif self.config.infill.mode == "async":
             decision = self._run_async()
@@ -525,7 +551,8 @@ class Study:
         if self._stop_requested.is_set():
             return StopDecision("stopped", "stopped on request")
         width = None if self.band is None else self.band.relative_width
-        return band_stop_decision(self.monitor, width, self.calls + in_flight, self.config.stop)
+        state = LoopState(self.monitor, self.calls + in_flight, width)
+        return decide(self.stop_rule, state, self.config.stop)
 
     def _run_active(self) -> StopDecision:
         self._initial_doe(self.config.infill.initial_points, "doe")
@@ -578,22 +605,12 @@ class Study:
         self._send(it.selected_job_ids)
 
     def _select_batch(self, it: IterationRecord, k: int) -> NDArray[np.float64]:
-        pending = np.array([z for z, _ in self._pending_items().values()]).reshape(-1, 6)
-        done = np.array([r.z for r in self.record.doe]).reshape(-1, 6)
-        t, z_k, _ = self._candidates(it)
-        tol = self._dedup_tol()
-        chosen, _ = select_batch(
-            z_k,
-            k,
-            self.bank.conditioned_variance,
-            done,
-            self.domain,
-            pending=pending,
-            dedup_tol=tol,
-        )
-        if len(chosen) == 0:
-            chosen, _ = select_farthest(z_k, np.vstack([done, pending]), self.domain, tol)
-        return self._on_trajectory(it, t[chosen], z_k[chosen])
+        t, z_k, variance = self._candidates(it)
+        context = self._infill_context(it, z_k, variance)
+        chosen = np.asarray(self.strategy.select_batch(context, k)).reshape(-1, 6)
+        if len(chosen) == 0 and k > 0:
+            chosen = self._farthest(context)
+        return self._on_trajectory(it, t, z_k, chosen)
 
     def _wait_for_idle_slot(self) -> int:
         """Block until the evaluator has an idle slot (its count) or a stop is requested (0)."""

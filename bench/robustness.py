@@ -1,24 +1,39 @@
-"""``altraj bench robustness``: the paper's Sec. 4.4 (Fig. 13) on the example ascent.
+"""``altraj bench robustness [--config F | --scenario N]``: the paper's Sec. 4.4
+(Fig. 13) and the headline "calls to accuracy" on any scenario.
 
 For each of ``--reps`` seeds (initial DoEs) and each strategy:
 
 * ``gp`` and ``random``: one study with ``stop.rule = "budget"`` to ``--budget``
-  exact calls; after every iteration the calls and the mean relative errors [%] of
-  altitude and Mach against the reference (the ``alt_mean_pct`` / ``mach_mean_pct``
-  attributes of the iteration's trajectory) form the run's curve;
+  exact calls; its ``error_history`` (the exact calls when each iteration's
+  surrogate was fitted, and its errors against the reference: docs/benchmarks.md,
+  "Accuracy") is the run's curve;
 * ``none``: for every checkpoint size, a fresh adapted-LHS DoE of that size with
   the seed, fitted once (strategy ``none``, budget = size): one point per size;
-* ``gp-stagnation``: gp with the default stagnation rule, for the calls and the
-  error at the stop (not part of the Fig. 13 curves).
+* ``gp-stagnation`` (unless ``--no-stagnation``): gp with the default stagnation
+  rule, for the calls and the error at the stop (not part of the curves).
 
-Each curve is read at the checkpoints as the error of the last iteration with
-calls <= checkpoint (a study that stopped early, e.g. "exhausted", holds its last
-value); then median and 25 / 75 % quantiles over seeds per strategy. The (strategy,
-seed) tasks run in a process pool; the reference is computed once and passed on.
+Per run, ``calls_to_accuracy`` (:func:`~altraj.orchestrator.core.metrics.calls_to_accuracy`:
+exact calls to get and stay below 0.1, 0.01, 0.001 % of the larger of the altitude
+and Mach mean errors). Per strategy and level, the median and quartiles over
+**all** seeds, a seed that never reached the level counting as more than its
+budget: a quantile is null when it falls on such seeds ("not reached").
+
+Curves at the checkpoints (the Fig. 13 analogue): a run's value at c is the error of
+its last iteration with calls <= c, and only if the run was still going at c (its
+last iteration had >= c calls): a study that stopped contributes nothing past its
+stop, and no checkpoint beyond the budget is shown. Median and quartiles are over
+the runs that contribute; their count is stored (``n_<strategy>``) and printed.
+
+The direct baseline: the scenario's direct RK45 runs over a tolerance sweep
+(``--rtols``, the same as ``altraj bench tolerance``), exact calls against the same
+error; the cheapest below each level is the fair "x times fewer calls" baseline.
+Every table and the plot state the metric's floor (the production-tolerance direct
+run against the tight reference): figures below it are not claims.
 
 Writes ``DIR/robustness.json`` (the schema of docs/report.md plus the raw curves,
-the stagnation-stop statistics and the reference counts), ``DIR/robustness.csv``
-(one row per iteration of every run) and, with ``--plot``, ``DIR/robustness.png``.
+calls to accuracy, the direct sweep, the floor and the reference counts),
+``DIR/robustness.csv`` (one row per iteration of every run) and, with ``--plot``,
+``DIR/robustness.png``.
 """
 
 from __future__ import annotations
@@ -36,14 +51,18 @@ from typing import Any
 import numpy as np
 
 from altraj.bench.timing import format_table, machine, machine_line, progress
+from altraj.bench.tolerance import DEFAULT_RTOLS, sweep_factors
 from altraj.orchestrator.commands.common_args import add_config_argument, config_from_args
 from altraj.orchestrator.config import StudyConfig, parse_config
+from altraj.orchestrator.core.metrics import ACCURACY_LEVELS_PCT, accuracy_key, calls_to_accuracy
 from altraj.orchestrator.store import TrajectoryArrays
 
 CURVE_STRATEGIES = ("gp", "random", "none")
 STAGNATION = "gp-stagnation"
-TABLE_CALLS = (50, 75, 100, 150, 200)
+TABLE_CALLS = (50, 75, 100, 150, 200, 250)
 DEFAULT_CHECKPOINTS = "20,30,40,50,75,100,150,200,250"
+ERROR_KEYS = (("alt_pct", "alt"), ("mach_pct", "mach"), ("error_pct", "error"))
+"""(curve key, summary prefix): altitude, Mach and the headline (their maximum)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -53,7 +72,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--checkpoints",
         default=DEFAULT_CHECKPOINTS,
-        help="comma-separated exact-call counts the runs are compared at",
+        help="comma-separated exact-call counts the runs are compared at (<= --budget)",
+    )
+    parser.add_argument(
+        "--rtols", default=DEFAULT_RTOLS, help="rtol values of the direct baseline sweep"
+    )
+    parser.add_argument(
+        "--strategies",
+        default=",".join(CURVE_STRATEGIES),
+        help="comma-separated subset of gp,random,none",
+    )
+    parser.add_argument(
+        "--no-stagnation", action="store_true", help="skip the gp runs with the stagnation rule"
     )
     parser.add_argument("--out", default="robustness", metavar="DIR", help="output directory")
     parser.add_argument("--workers", type=int, default=2, help="worker processes")
@@ -97,17 +127,19 @@ def _study_points(config: StudyConfig, reference: TrajectoryArrays) -> tuple[lis
     summary = study.run()
     curve = [
         {
-            "calls": it.n_calls,
-            "alt_pct": float(it.trajectory.attrs["alt_mean_pct"]),
-            "mach_pct": float(it.trajectory.attrs["mach_mean_pct"]),
+            "calls": h["calls"],
+            "alt_pct": h["alt_mean_pct"],
+            "mach_pct": h["mach_mean_pct"],
+            "error_pct": h["error_pct"],
         }
-        for it in study.record.iterations
+        for h in summary.error_history or []
     ]
     return curve, summary
 
 
 def run_task(task: Task, config_json: str, reference: TrajectoryArrays) -> dict[str, Any]:
-    """Run one task in a worker process; returns its raw curve and stop (JSON-able)."""
+    """Run one task in a worker process; returns its raw curve, the calls it ran to
+    (``last_calls``), its calls to accuracy and, for gp-stagnation, its stop."""
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(1)  # the pool already uses every core
@@ -119,11 +151,13 @@ def run_task(task: Task, config_json: str, reference: TrajectoryArrays) -> dict[
         for size in task.checkpoints:
             config = task_config(base, "none", task.seed, "budget", size)
             curve += _study_points(config, reference)[0]
+        last_calls = max(task.checkpoints)
     else:
         gp_like = "gp" if task.strategy == STAGNATION else task.strategy
         rule = "stagnation" if task.strategy == STAGNATION else "budget"
         config = task_config(base, gp_like, task.seed, rule, task.budget)
         curve, summary = _study_points(config, reference)
+        last_calls = summary.exact_calls
         stop = {
             "calls": summary.exact_calls,
             "iterations": summary.iterations,
@@ -135,6 +169,10 @@ def run_task(task: Task, config_json: str, reference: TrajectoryArrays) -> dict[
         "strategy": task.strategy,
         "seed": task.seed,
         "curve": curve,
+        "last_calls": last_calls,
+        "calls_to_accuracy": calls_to_accuracy(
+            [p["calls"] for p in curve], [p["error_pct"] for p in curve]
+        ),
         "stop": stop,
         "wall_s": time.perf_counter() - start,
     }
@@ -143,12 +181,17 @@ def run_task(task: Task, config_json: str, reference: TrajectoryArrays) -> dict[
 # --------------------------------------------------------------------------- aggregation
 
 
-def on_checkpoints(curve: list[dict], checkpoints: list[int], key: str) -> list[float]:
-    """``key`` of the last curve point with calls <= each checkpoint; NaN before the first."""
+def on_checkpoints(
+    curve: list[dict], checkpoints: list[int], key: str, last_calls: int | None = None
+) -> list[float]:
+    """``key`` of the last curve point with calls <= each checkpoint; NaN before the
+    first point and past ``last_calls`` (default: the curve's last calls), where the
+    run had stopped: nothing is shown that was not computed."""
+    end = curve[-1]["calls"] if last_calls is None and curve else last_calls
     values = []
     for c in checkpoints:
         before = [p[key] for p in curve if p["calls"] <= c]
-        values.append(before[-1] if before else math.nan)
+        values.append(before[-1] if before and end is not None and c <= end else math.nan)
     return values
 
 
@@ -171,11 +214,42 @@ def quartile_fields(values: np.ndarray, prefix: str) -> dict[str, list[float | N
 
 
 def strategy_summary(runs: list[dict], checkpoints: list[int]) -> dict[str, Any]:
-    """The docs/report.md fields of one strategy, plus the number of runs."""
+    """The docs/report.md fields of one strategy (altitude, Mach and headline error
+    quartiles at the checkpoints over the runs still going there), the count of those
+    runs per checkpoint (``n_at``) and the calls-to-accuracy quartiles."""
     out: dict[str, Any] = {"calls": checkpoints, "n_runs": len(runs)}
-    for key, prefix in (("alt_pct", "alt"), ("mach_pct", "mach")):
-        values = np.array([on_checkpoints(r["curve"], checkpoints, key) for r in runs], float)
-        out.update(quartile_fields(values.reshape(len(runs), len(checkpoints)), prefix))
+    n_at = np.zeros(len(checkpoints), dtype=int)
+    for key, prefix in ERROR_KEYS:
+        values = np.array(
+            [on_checkpoints(r["curve"], checkpoints, key, r.get("last_calls")) for r in runs],
+            float,
+        ).reshape(len(runs), len(checkpoints))
+        out.update(quartile_fields(values, prefix))
+        n_at = np.sum(~np.isnan(values), axis=0)
+    out["n_at"] = n_at.tolist()
+    out["calls_to_accuracy"] = accuracy_quartiles(runs)
+    return out
+
+
+def accuracy_quartiles(runs: list[dict]) -> dict[str, dict[str, Any]]:
+    """Per level: median, q25, q75 of the runs' calls to accuracy over all runs, a run
+    that never reached the level counting as infinitely many calls (so a quantile that
+    falls on such runs is None), and how many reached it."""
+    out: dict[str, dict[str, Any]] = {}
+    for level in ACCURACY_LEVELS_PCT:
+        key = accuracy_key(level)
+        calls = np.array(
+            [
+                math.inf if r["calls_to_accuracy"][key] is None else r["calls_to_accuracy"][key]
+                for r in runs
+            ],
+            float,
+        )
+        fields: dict[str, Any] = {"reached": int(np.isfinite(calls).sum()), "runs": len(runs)}
+        for name, q in (("median", 50.0), ("q25", 25.0), ("q75", 75.0)):
+            value = float(np.percentile(calls, q, method="lower")) if calls.size else math.inf
+            fields[name] = value if math.isfinite(value) else None
+        out[key] = fields
     return out
 
 
@@ -193,18 +267,26 @@ def stagnation_summary(runs: list[dict]) -> dict[str, Any]:
 # --------------------------------------------------------------------------- driver
 
 
-def parse_checkpoints(text: str) -> list[int]:
-    """'20,30,50' -> [20, 30, 50], sorted and distinct; ValueError on a bad entry."""
+def parse_checkpoints(text: str, budget: int) -> list[int]:
+    """'20,30,50' -> [20, 30, 50], sorted, distinct and <= budget; ValueError on a bad
+    entry or when none is left."""
     values = sorted({int(v) for v in text.split(",") if v.strip()})
     if not values or values[0] < 2:
         raise ValueError(f"--checkpoints: need positive call counts >= 2, got {text!r}")
-    return values
+    kept = [v for v in values if v <= budget]
+    if not kept:
+        raise ValueError(f"--checkpoints: none of {text!r} is within the budget {budget}")
+    return kept
 
 
-def make_tasks(reps: int, budget: int, checkpoints: list[int]) -> list[Task]:
+def make_tasks(
+    reps: int, budget: int, checkpoints: list[int], strategies: list[str], stagnation: bool
+) -> list[Task]:
     """Every (strategy, seed) task, the slowest kinds first so the pool ends evenly."""
     sizes = tuple(c for c in checkpoints if c <= budget)
-    order = ("none", "gp", "random", STAGNATION)
+    order = [s for s in ("none", "gp", "random") if s in strategies]
+    if stagnation:
+        order.append(STAGNATION)
     return [Task(s, seed, budget, sizes) for s in order for seed in range(reps)]
 
 
@@ -229,9 +311,11 @@ def run_pool(
                 continue
             results.append(result)
             last = result["curve"][-1]
+            reached = result["calls_to_accuracy"]
             progress(
                 f"[{k}/{len(tasks)}] {task.strategy:13s} seed {task.seed:2d}: "
-                f"{last['calls']:3d} calls, h {last['alt_pct']:.2e} % M {last['mach_pct']:.2e} % "
+                f"{last['calls']:3d} calls, error {last['error_pct']:.2e} %, to 0.1/0.01/0.001 %: "
+                f"{'/'.join('-' if v is None else str(v) for v in reached.values())} "
                 f"({result['wall_s']:.0f} s)  elapsed {elapsed:.0f} s, ETA {eta:.0f} s"
             )
     return sorted(results, key=lambda r: (r["strategy"], r["seed"]))
@@ -245,65 +329,170 @@ def reference_counts(reference: TrajectoryArrays) -> dict[str, Any]:
         "reference_exact_calls": int(attrs["exact_calls"]),
         "reference_steps": len(reference.t),
         "reference_wall_s": float(attrs["wall_s"]),
+        "reference_rtol": attrs.get("rtol"),
+        "production_exact_calls": attrs.get("production_exact_calls"),
     }
 
 
+def baseline_ratios(
+    strategies: dict[str, Any], cheapest: dict[str, int | None]
+) -> dict[str, dict[str, float | None]]:
+    """Per strategy and level: the cheapest direct run's exact calls over the strategy's
+    median calls to accuracy (None where either is missing)."""
+    out: dict[str, dict[str, float | None]] = {}
+    for name, s in strategies.items():
+        out[name] = {}
+        for key, fields in s["calls_to_accuracy"].items():
+            direct, median = cheapest.get(key), fields["median"]
+            out[name][key] = None if direct is None or not median else direct / median
+    return out
+
+
 def build_document(
-    results: list[dict], checkpoints: list[int], reference: TrajectoryArrays, args: Any
+    results: list[dict],
+    checkpoints: list[int],
+    reference: TrajectoryArrays,
+    direct: dict[str, Any],
+    args: Any,
 ) -> dict[str, Any]:
     """The robustness.json object."""
 
     def of(strategy: str) -> list[dict]:
         return [r for r in results if r["strategy"] == strategy]
 
+    strategies = {s: strategy_summary(of(s), checkpoints) for s in CURVE_STRATEGIES if of(s)}
     return {
-        "strategies": {s: strategy_summary(of(s), checkpoints) for s in CURVE_STRATEGIES if of(s)},
+        "strategies": strategies,
         **reference_counts(reference),
+        "metric_floor": direct["metric_floor"],
+        "direct": direct,
+        "ratio_to_cheapest_direct": baseline_ratios(strategies, direct["cheapest_direct"]),
         "stagnation": stagnation_summary(of(STAGNATION)) if of(STAGNATION) else None,
-        "settings": {"reps": args.reps, "budget": args.budget, "checkpoints": checkpoints},
+        "settings": {
+            "reps": args.reps,
+            "budget": args.budget,
+            "checkpoints": checkpoints,
+            "scenario": getattr(args, "scenario", None),
+            "config": getattr(args, "config", None),
+            "headline": "max(altitude, Mach) mean relative error [%]",
+            "median": "calls to accuracy: over all seeds, unreached = more than the budget; "
+            "curves: over the runs still going at each call count",
+        },
         "machine": machine(),
         "runs": results,
     }
 
 
 def write_csv(path: Path, results: list[dict]) -> None:
-    """One row per curve point: strategy, seed, calls, alt_pct, mach_pct."""
+    """One row per curve point: strategy, seed, calls, alt_pct, mach_pct, error_pct."""
     with path.open("w", newline="", encoding="utf-8") as f:
         writer = csv.writer(f)
-        writer.writerow(["strategy", "seed", "calls", "alt_pct", "mach_pct"])
+        writer.writerow(["strategy", "seed", "calls", "alt_pct", "mach_pct", "error_pct"])
         for r in results:
             for p in r["curve"]:
-                writer.writerow([r["strategy"], r["seed"], p["calls"], p["alt_pct"], p["mach_pct"]])
+                writer.writerow(
+                    [
+                        r["strategy"],
+                        r["seed"],
+                        p["calls"],
+                        p["alt_pct"],
+                        p["mach_pct"],
+                        p["error_pct"],
+                    ]
+                )
 
 
-def write_plot(json_path: Path, png_path: Path) -> None:
-    """The Fig. 13 analogue, drawn by the report package from the written JSON."""
-    from altraj.orchestrator.plots import save_figure
-    from altraj.orchestrator.report.data import load_robustness
-    from altraj.orchestrator.report.figures import robustness_figure
+def write_plot(doc: dict[str, Any], png_path: Path) -> None:
+    """The Fig. 13 analogue: the headline error against exact calls, median and 25-75 %
+    band per strategy over the runs still going, the direct baseline sweep, the accuracy
+    levels and the metric's floor."""
+    from altraj.orchestrator.plots import pyplot, save_figure
 
-    save_figure(robustness_figure(load_robustness(json_path)), png_path)
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(8, 5), layout="constrained")
+    for k, (name, s) in enumerate(doc["strategies"].items()):
+        calls = np.array(s["calls"], float)
+        med, lo, hi = (
+            np.array([np.nan if v is None else v for v in s[f"error_{q}"]], float)
+            for q in ("median", "q25", "q75")
+        )
+        ax.plot(calls, med, "o-", color=f"C{k}", label=f"{name} (median, n = {s['n_runs']})")
+        ax.fill_between(calls, lo, hi, color=f"C{k}", alpha=0.2)
+    rows = doc["direct"]["rows"]
+    ax.plot(
+        [r["exact_calls"] for r in rows],
+        [r["error_pct"] for r in rows],
+        "k^",
+        label="direct RK45, tolerance sweep",
+    )
+    floor = doc["metric_floor"]["error_pct"]
+    ax.axhline(floor, color="k", ls="--", lw=1, label=f"metric floor {floor:.1e} %")
+    for level in ACCURACY_LEVELS_PCT:
+        ax.axhline(level, color="grey", ls=":", lw=0.8)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("exact calls")
+    ax.set_ylabel("max of altitude and Mach mean relative error [%]")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    where = doc["settings"].get("scenario") or doc["settings"].get("config") or "example ascent"
+    ax.set_title(
+        f"{where}: error vs exact calls, median and 25-75 % over seeds\n"
+        f"(tight reference: {doc['reference_exact_calls']} exact calls; production direct "
+        f"run: {doc['production_exact_calls']} exact calls)",
+        fontsize=9,
+    )
+    save_figure(fig, png_path)
 
 
 def _cell(median: float | None, q25: float | None, q75: float | None) -> str:
-    if median is None or q25 is None or q75 is None:
+    if median is None:
         return "-"
-    return f"{median:.3g} [{q25:.3g}, {q75:.3g}]"
+    lo = "-" if q25 is None else f"{q25:.3g}"
+    hi = "not reached" if q75 is None else f"{q75:.3g}"
+    return f"{median:.3g} [{lo}, {hi}]"
+
+
+def accuracy_table(doc: dict[str, Any]) -> str:
+    """Calls to accuracy per strategy: median [25 %, 75 %] (reached / runs), the
+    cheapest direct run, and the ratio; levels below the floor marked."""
+    floor = doc["metric_floor"]["error_pct"]
+    keys = [accuracy_key(level) for level in ACCURACY_LEVELS_PCT]
+    headers = ["exact calls to stay below"] + [
+        f"{k} %" + (" (below floor)" if float(k) < floor else "") for k in keys
+    ]
+    rows = []
+    for name, s in doc["strategies"].items():
+        cells = []
+        for k in keys:
+            f = s["calls_to_accuracy"][k]
+            ratio = doc["ratio_to_cheapest_direct"][name][k]
+            extra = "" if ratio is None else f", {ratio:.3g}x fewer"
+            cells.append(
+                f"{_cell(f['median'], f['q25'], f['q75'])} ({f['reached']}/{f['runs']}{extra})"
+            )
+        rows.append([name, *cells])
+    cheapest = doc["direct"]["cheapest_direct"]
+    rows.append(
+        ["cheapest direct RK45", *("-" if cheapest[k] is None else str(cheapest[k]) for k in keys)]
+    )
+    return format_table(headers, rows)
 
 
 def results_table(doc: dict[str, Any]) -> str:
-    """Median [25 %, 75 %] of both errors at TABLE_CALLS per strategy (Markdown)."""
+    """Median [25 %, 75 %] of the headline error at the table's call counts per strategy
+    (Markdown), with the number of runs still going there."""
     checkpoints = doc["settings"]["checkpoints"]
     columns = [c for c in TABLE_CALLS if c in checkpoints] or checkpoints
     rows = []
     for strategy, s in doc["strategies"].items():
-        for var, name in (("alt", "altitude"), ("mach", "Mach")):
-            cells = []
-            for c in columns:
-                k = s["calls"].index(c)
-                cells.append(_cell(*(s[f"{var}_{q}"][k] for q in ("median", "q25", "q75"))))
-            rows.append([f"{strategy} {name} [%]", *cells])
-    return format_table(["strategy, error", *(f"{c} calls" for c in columns)], rows)
+        cells = []
+        for c in columns:
+            k = s["calls"].index(c)
+            cell = _cell(*(s[f"error_{q}"][k] for q in ("median", "q25", "q75")))
+            cells.append(f"{cell} (n={s['n_at'][k]})")
+        rows.append([f"{strategy} [%]", *cells])
+    return format_table(["max(alt, Mach) error", *(f"{c} exact calls" for c in columns)], rows)
 
 
 def stagnation_table(stag: dict[str, Any] | None) -> str:
@@ -323,34 +512,58 @@ def stagnation_table(stag: dict[str, Any] | None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from altraj.bench.tolerance import tolerance_study
+    from altraj.common.errors import UserError
     from altraj.orchestrator.reference import cached_reference
 
-    checkpoints = parse_checkpoints(args.checkpoints)
+    try:
+        checkpoints = parse_checkpoints(args.checkpoints, args.budget)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    strategies = [s.strip() for s in args.strategies.split(",") if s.strip()]
+    unknown = sorted(set(strategies) - set(CURVE_STRATEGIES))
+    if unknown or not strategies:
+        raise UserError(f"--strategies: choose among {', '.join(CURVE_STRATEGIES)}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     config = config_from_args(args)
     reference = cached_reference(config, out)
+    direct = tolerance_study(config, sweep_factors(args.rtols, config.integrator.rtol), 0.1)
     counts = reference_counts(reference)
-    tasks = make_tasks(args.reps, args.budget, checkpoints)
+    tasks = make_tasks(args.reps, args.budget, checkpoints, strategies, not args.no_stagnation)
     progress(
-        f"reference: {counts['reference_rhs_evaluations']} RHS evaluations, "
-        f"{counts['reference_exact_calls']} exact calls; {len(tasks)} tasks on "
+        f"reference: {counts['reference_exact_calls']} exact calls (tight), production "
+        f"direct run {counts['production_exact_calls']}; {len(tasks)} tasks on "
         f"{args.workers} worker(s)"
     )
     results = run_pool(tasks, config.model_dump_json(), reference, args.workers)
-    doc = build_document(results, checkpoints, reference, args)
+    doc = build_document(results, checkpoints, reference, direct, args)
     json_path = out / "robustness.json"
     json_path.write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n", encoding="utf-8")
     write_csv(out / "robustness.csv", results)
     written = [json_path, out / "robustness.csv"]
     if args.plot:
-        write_plot(json_path, out / "robustness.png")
+        write_plot(doc, out / "robustness.png")
         written.append(out / "robustness.png")
+    floor = doc["metric_floor"]
     print(machine_line(doc["machine"]))
     print(
-        f"reference: {counts['reference_rhs_evaluations']} RHS evaluations, "
-        f"{counts['reference_exact_calls']} exact calls, {counts['reference_steps']} steps\n"
+        f"reference: {counts['reference_exact_calls']} exact calls at rtol "
+        f"{counts['reference_rtol']:.3g}; production direct run "
+        f"{counts['production_exact_calls']} exact calls; metric floor (production vs "
+        f"reference): altitude {floor['alt_mean_pct']:.2e} %, Mach {floor['mach_mean_pct']:.2e} %, "
+        f"max {floor['error_pct']:.2e} %\n"
     )
+    print(
+        "calls to accuracy: median [25 %, 75 %] over all seeds, a seed that never got "
+        "there counts as more than the budget (reached/runs, ratio to the cheapest direct run)"
+    )
+    print(accuracy_table(doc) + "\n")
+    print("direct baseline (tolerance sweep):")
+    from altraj.bench.tolerance import sweep_table
+
+    print(sweep_table(direct["rows"]) + "\n")
+    print("error at fixed exact calls: median [25 %, 75 %] over the runs still going (n)")
     print(results_table(doc) + "\n")
     print(stagnation_table(doc["stagnation"]) + "\n")
     print("\n".join(str(p) for p in written))

@@ -25,6 +25,7 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import h5py
 import numpy as np
@@ -33,7 +34,7 @@ from altraj.common.domain import OutOfDomainError
 from altraj.common.errors import UserError
 from altraj.orchestrator.config import StudyConfig, parse_config
 from altraj.orchestrator.core.aero import CountingProvider
-from altraj.orchestrator.core.metrics import AccuracyMetric
+from altraj.orchestrator.core.metrics import ACCURACY_LEVELS_PCT, AccuracyMetric, accuracy_key
 from altraj.orchestrator.core.rk45 import DenseSolution
 from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
 from altraj.orchestrator.store import TrajectoryArrays, read_trajectory, write_trajectory
@@ -207,3 +208,42 @@ def state_summary(t: np.ndarray, states: np.ndarray, z: np.ndarray, k: int) -> d
         "gamma_deg": float(np.degrees(states[k, 2])),
         "mass_kg": float(states[k, 3]),
     }
+
+
+def direct_sweep(
+    config: StudyConfig, factors: list[float], metric: AccuracyMetric, cost_s: float = 0.0
+) -> list[dict[str, Any]]:
+    """Direct runs at the production rtol and atol times each of ``factors``: per run
+    the tolerance, its cost (steps, RHS evaluations, exact calls) and its errors [%]
+    against ``metric``'s reference (:meth:`AccuracyMetric.errors`). The fair baseline
+    of "x times fewer calls" (issue 11): a looser direct run is cheaper too."""
+    rows = []
+    for factor in factors:
+        run = direct_run(with_tolerance(config, factor), cost_s)
+        traj = run.trajectory
+        rows.append(
+            {
+                "factor": factor,
+                "rtol": config.integrator.rtol * factor,
+                "steps": len(traj.t) - 1,
+                "rhs_evaluations": traj.rhs_evaluations,
+                "exact_calls": run.exact_calls,
+                "status": traj.status,
+                **metric.errors(traj.solution),
+            }
+        )
+    return rows
+
+
+def cheapest_direct(
+    rows: list[dict[str, Any]], levels_pct: tuple[float, ...] = ACCURACY_LEVELS_PCT
+) -> dict[str, int | None]:
+    """Per accuracy level (key :func:`accuracy_key`) the fewest exact calls of a run of
+    :func:`direct_sweep` whose headline error is below it; None if no run is. The
+    minimum over runs is the baseline's most favourable reading (a loose run that is
+    accurate by luck counts), so ratios against it are conservative."""
+    out: dict[str, int | None] = {}
+    for level in levels_pct:
+        calls = [r["exact_calls"] for r in rows if r["error_pct"] < level]
+        out[accuracy_key(level)] = min(calls) if calls else None
+    return out

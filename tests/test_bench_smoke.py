@@ -46,11 +46,26 @@ def test_decision_bench_json(capsys: pytest.CaptureFixture[str]) -> None:
         assert t["steps"] > 1 and t["lml_evaluations"] > 0
 
 
-def test_checkpoints_hold_the_last_value_and_start_unknown() -> None:
+def test_checkpoints_show_only_computed_values() -> None:
+    """Issue 14: before the first point and after the run stopped there is no value."""
     curve = [{"calls": 20, "e": 1.0}, {"calls": 24, "e": 0.5}, {"calls": 27, "e": 0.2}]
-    values = on_checkpoints(curve, [10, 20, 25, 40], "e")
-    assert math.isnan(values[0])
-    assert values[1:] == [1.0, 0.5, 0.2]
+    values = on_checkpoints(curve, [10, 20, 25, 27, 40], "e")
+    assert math.isnan(values[0]) and math.isnan(values[-1])
+    assert values[1:4] == [1.0, 0.5, 0.2]
+    # a run that went on to 40 calls without a new iteration holds its last value
+    assert on_checkpoints(curve, [40], "e", last_calls=40) == [0.2]
+
+
+def test_calls_to_accuracy_quartiles_count_unreached_as_beyond_the_budget() -> None:
+    from altraj.bench.robustness import accuracy_quartiles
+
+    runs = [
+        {"calls_to_accuracy": {"0.1": c, "0.01": None, "0.001": None}} for c in (30, 40, 50, None)
+    ]
+    q = accuracy_quartiles(runs)
+    assert q["0.1"]["reached"] == 3 and q["0.1"]["runs"] == 4
+    assert q["0.1"]["median"] == 40 and q["0.1"]["q25"] == 30 and q["0.1"]["q75"] == 50
+    assert q["0.01"] == {"reached": 0, "runs": 4, "median": None, "q25": None, "q75": None}
 
 
 def test_run_task_curve_has_errors(tmp_path: Path) -> None:
@@ -60,28 +75,50 @@ def test_run_task_curve_has_errors(tmp_path: Path) -> None:
     calls = [p["calls"] for p in result["curve"]]
     assert calls[0] == 20 and calls[-1] <= 24 and calls == sorted(calls)
     assert all(p["alt_pct"] >= 0 and p["mach_pct"] >= 0 for p in result["curve"])
+    assert all(p["error_pct"] == max(p["alt_pct"], p["mach_pct"]) for p in result["curve"])
+    assert set(result["calls_to_accuracy"]) == {"0.1", "0.01", "0.001"}
 
 
 def test_robustness_bench_writes_valid_files(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    argv = ["bench", "robustness", "--reps", "1", "--budget", "22", "--checkpoints", "20,22"]
-    assert main([*argv, "--workers", "1", "--out", str(tmp_path)]) == 0
-    assert "exact calls at stop" in capsys.readouterr().out
+    argv = ["bench", "robustness", "--reps", "1", "--budget", "22", "--checkpoints", "20,22,75"]
+    argv += ["--rtols", "1e-3,1e-5"]
+    assert main([*argv, "--workers", "1", "--out", str(tmp_path), "--plot"]) == 0
+    printed = capsys.readouterr().out
+    assert "exact calls at stop" in printed and "metric floor" in printed
+    assert "cheapest direct RK45" in printed and "75 exact calls" not in printed
+    assert (tmp_path / "robustness.png").stat().st_size > 0
     robustness = load_robustness(tmp_path / "robustness.json")  # the report's schema check
     assert list(robustness.strategies) == ["gp", "random", "none"]
     doc = json.loads((tmp_path / "robustness.json").read_text())
     assert doc["reference_exact_calls"] >= doc["reference_rhs_evaluations"] > 0
+    assert doc["settings"]["checkpoints"] == [20, 22]  # nothing beyond the budget
+    assert doc["metric_floor"]["error_pct"] > 0
+    assert [r["rtol"] for r in doc["direct"]["rows"]] == [1e-3, 1e-4, 1e-5]
+    assert set(doc["strategies"]["gp"]["calls_to_accuracy"]) == {"0.1", "0.01", "0.001"}
     assert doc["stagnation"]["n_runs"] == 1
     assert {r["strategy"] for r in doc["runs"]} == {"gp", "random", "none", "gp-stagnation"}
     with (tmp_path / "robustness.csv").open() as f:
         rows = list(csv.DictReader(f))
-    assert rows and set(rows[0]) == {"strategy", "seed", "calls", "alt_pct", "mach_pct"}
+    assert rows and set(rows[0]) == {
+        "strategy",
+        "seed",
+        "calls",
+        "alt_pct",
+        "mach_pct",
+        "error_pct",
+    }
 
 
 def test_tolerance_bench_reports_convergence(capsys):
-    assert main(["bench", "tolerance", "--halvings", "1", "--json"]) == 0
+    assert main(["bench", "tolerance", "--rtols", "1e-3", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    first, second = out["rows"]
-    assert first["rhs_evaluations"] > 0 and second["dh_pct"] is not None
-    assert first["converged"] in (True, False)
+    loose, production = out["rows"]  # rtol 1e-3 and the production 1e-4
+    assert loose["rtol"] == 1e-3 and production["factor"] == 1.0
+    assert loose["exact_calls"] < production["exact_calls"] < out["reference"]["exact_calls"]
+    assert production["error_pct"] == pytest.approx(out["metric_floor"]["error_pct"])
+    assert loose["error_pct"] > production["error_pct"]
+    # the reference's own error is well below the floor it is used to state
+    assert out["reference"]["own_error"]["error_pct"] < 0.2 * out["metric_floor"]["error_pct"]
+    assert out["cheapest_direct"]["0.1"] == loose["exact_calls"]

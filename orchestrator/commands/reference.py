@@ -32,6 +32,9 @@ def run(args: argparse.Namespace) -> int:
         "wall_s": ref.wall_s,
         "t_final": float(traj.t[-1]),
         "status": ref.status,
+        "rtol": traj.attrs["rtol"],
+        "production_exact_calls": ref.production_exact_calls,
+        "metric_floor": ref.floor,
         "initial": state_summary(traj.t, traj.states, traj.z, 0),
         "final": state_summary(traj.t, traj.states, traj.z, -1),
     }
@@ -47,7 +50,10 @@ def run(args: argparse.Namespace) -> int:
         i, f = summary["initial"], summary["final"]
         print(
             f"reference: {summary['steps']} steps, {ref.rhs_evaluations} RHS evaluations, "
-            f"{ref.exact_calls} exact calls, {ref.wall_s:.2f} s wall; ended by {ref.status}\n"
+            f"{ref.exact_calls} exact calls at rtol {traj.attrs['rtol']:.3g}, "
+            f"{ref.wall_s:.2f} s wall; ended by {ref.status}\n"
+            f"  production tolerances: {ref.production_exact_calls} exact calls; metric floor "
+            f"(production vs reference) {ref.floor['error_pct']:.2e} %\n"
             f"  t = {i['t_s']:.1f} s: h = {i['h_m'] / 1e3:.2f} km, M = {i['mach']:.3f}, "
             f"gamma = {i['gamma_deg']:.2f} deg, m = {i['mass_kg']:.1f} kg\n"
             f"  t = {f['t_s']:.1f} s: h = {f['h_m'] / 1e3:.2f} km, M = {f['mach']:.3f}, "

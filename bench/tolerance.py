@@ -72,9 +72,10 @@ def tolerance_study(config: Any, factors: list[float], check_factor: float) -> d
     progress("reference (tight tolerances) and the production run ...")
     reference = compute_reference(config)
     metric = metric_of(reference.trajectory, config)
+    ref_factor = config.integrator.reference_tolerance_factor
+    factors = [f for f in factors if f > ref_factor]  # tighter runs would measure the reference
     progress(f"direct sweep over {len(factors)} tolerances ...")
     rows = direct_sweep(config, factors, metric)
-    ref_factor = config.integrator.reference_tolerance_factor
     check = direct_sweep(config, [ref_factor * check_factor], metric)[0]
     attrs = reference.trajectory.attrs
     return {

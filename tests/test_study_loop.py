@@ -145,8 +145,9 @@ def test_async_mode_keeps_the_pool_full(reference):
 
 def test_an_untrimmable_surrogate_still_gives_infill_points():
     """A DoE so poor that the GP mean of Cm has no trim at t = 0: the loop goes on,
-    picks the initial flight condition, and recovers."""
-    cfg = config(infill={"initial_points": 4}, stop={"budget": 14})
+    picks the initial flight condition, and recovers. (Which 4-point DoE is that poor
+    depends on the model; seed 7 is one for the current engine, checked below.)"""
+    cfg = config(infill={"initial_points": 4, "seed": 7}, stop={"budget": 14})
     study = Study(cfg, LocalEvaluator(evaluate_point))
     summary = study.run()
     assert summary.exact_calls == 14

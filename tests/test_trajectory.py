@@ -121,7 +121,8 @@ def test_no_trim_at_the_start_gives_the_initial_point():
 
 
 def test_starting_outside_the_domain_is_reported_without_any_call():
-    config = StudyConfig(domain=DomainConfig(mach=(5.5, 10.0)))
+    # a config refuses such a start (test_config); the integrator's guard still holds
+    config = StudyConfig().model_copy(update={"domain": DomainConfig(mach=(5.5, 10.0))})
     outer = CountingProvider(ascent())
     traj = integrate_trajectory(config, outer)
     assert traj.status == "left_domain:mach" and traj.t.tolist() == [0.0]

@@ -93,9 +93,14 @@ def load_reference(path: str | Path) -> TrajectoryArrays:
         raise ReferenceError(f"{path}: cannot read the reference: {exc}") from None
 
 
+def cache_path(config: StudyConfig, directory: str | Path) -> Path:
+    """Where :func:`cached_reference` keeps this scenario's reference in ``directory``."""
+    return Path(directory) / f"reference-{scenario_hash(config)}.h5"
+
+
 def cached_reference(config: StudyConfig, directory: str | Path) -> TrajectoryArrays:
     """The reference for this scenario, from ``directory`` if computed before."""
-    path = Path(directory) / f"reference-{scenario_hash(config)}.h5"
+    path = cache_path(config, directory)
     if path.exists():
         try:
             return load_reference(path)

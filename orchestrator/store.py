@@ -2,7 +2,8 @@
 
 Layout (documented in docs/store.md)::
 
-    /                      attrs: format, study, strategy, seed, config (JSON), written
+    /                      attrs: format, study, strategy, seed, config (JSON), written,
+                           provenance (JSON: versions, git commit, config hash)
     /doe                   one row per finished job (ok or failed), in finishing order
         z (n,6) y (n,4; NaN when failed) job_id iteration attempt worker wall_s
         status ("ok"|"failed") failure_class message
@@ -141,6 +142,7 @@ class StudyRecord:
     stop_message: str = ""
     reference: TrajectoryArrays | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    provenance: dict[str, Any] = field(default_factory=dict)  # orchestrator/provenance.py
 
     def ok_arrays(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(Z, Y) of the successful evaluations, the GP training set."""
@@ -245,6 +247,7 @@ def write_snapshot(path: str | Path, record: StudyRecord) -> None:
                 "config": record.config_json,
                 "written": time.time(),
                 "extra": json.dumps(record.extra),
+                "provenance": json.dumps(record.provenance),
             }
         )
         _write_doe(f.create_group("doe"), record.doe)
@@ -298,6 +301,7 @@ def read_snapshot(path: str | Path) -> StudyRecord:
             config_json=_plain(f.attrs["config"]),
             doe=_read_doe(f["doe"]),
             extra=json.loads(_plain(f.attrs.get("extra", "{}"))),
+            provenance=json.loads(_plain(f.attrs.get("provenance", "{}"))),
         )
         for name in sorted(f["iterations"]):
             g = f["iterations"][name]

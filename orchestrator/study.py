@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 
 from altraj.common.domain import IDX_DELTA, IDX_H, IDX_MACH
 from altraj.common.errors import UserError
+from altraj.orchestrator import provenance
 from altraj.orchestrator.config import StudyConfig
 from altraj.orchestrator.core.band import (
     N_STORED,
@@ -40,6 +41,7 @@ from altraj.orchestrator.core.band import (
     sample_trajectories,
 )
 from altraj.orchestrator.core.doe import adapted_lhs
+from altraj.orchestrator.core.forecast import predicted_stop_calls
 from altraj.orchestrator.core.gp import GPBank
 from altraj.orchestrator.core.infill import DEDUP_TOL, select_batch, select_gp, select_random
 from altraj.orchestrator.core.metrics import mean_relative_error_pct, resample_held
@@ -185,6 +187,7 @@ class Study:
             "trajectory_change": None if last is None or np.isinf(last.change) else last.change,
             "max_std": None if last is None else last.max_std.tolist(),
             "stop_reason": self.record.stop_reason or None,
+            "predicted_stop": self._predicted_stop(),
         }
 
     # -- bookkeeping --------------------------------------------------------------------
@@ -395,7 +398,28 @@ class Study:
             "fit_s": it.fit_s,
             "trajectory_s": it.trajectory_s,
             **{k: attrs[k] for k in ("alt_mean_pct", "mach_mean_pct", "band_width") if k in attrs},
+            "stop_rule": self.config.stop.rule,
+            "tolerance": self.config.stop.tolerance,
+            "below": self.monitor.below,
+            "patience": self.config.stop.patience,
+            "predicted_stop": self._predicted_stop(),
         }
+
+    def _predicted_stop(self) -> int | None:
+        """Exact calls at which the stagnation rule is expected to stop (None: no trend,
+        or the rule has no stagnation part); see :mod:`altraj.orchestrator.core.forecast`."""
+        stop = self.config.stop
+        if "stagnation" not in stop.rule:
+            return None
+        its = self.record.iterations
+        return predicted_stop_calls(
+            [i.n_calls for i in its],
+            [i.change for i in its],
+            stop.tolerance,
+            self.monitor.below,
+            stop.patience,
+            stop.budget,
+        )
 
     # -- drivers --------------------------------------------------------------------------
     def run(self) -> StudySummary:
@@ -409,6 +433,7 @@ class Study:
         if self.record.stop_reason:
             return self.summary()
         self.record.config_json = self.config.model_dump_json()
+        self.record.provenance = provenance.updated(self.record.provenance, self.record.config_json)
         if self.config.infill.strategy == "none":
             decision = self._run_offline()
         elif self.config.infill.mode == "async":

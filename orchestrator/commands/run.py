@@ -19,6 +19,7 @@ from altraj.common.errors import UserError
 from altraj.common.logs import add_logging_arguments, configure_logging
 from altraj.common.processes import altraj_command, spawn, stop_processes
 from altraj.orchestrator.commands.common_args import add_config_argument, print_json
+from altraj.orchestrator.commands.output import announced_reference
 from altraj.orchestrator.commands.study import (
     add_force_argument,
     add_study_overrides,
@@ -96,7 +97,6 @@ def run(args: argparse.Namespace) -> int:
     from altraj.common.session import router_transport
     from altraj.orchestrator.config import load_config
     from altraj.orchestrator.dispatcher import DispatcherConfig
-    from altraj.orchestrator.reference import cached_reference
     from altraj.orchestrator.service import open_store, serve_study
 
     if args.workers < 1:
@@ -106,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     configure_logging(args)
     config = apply_overrides(load_config(args.config), args)
     out = fresh_default("altraj-run") if args.out is None else writable_store(args.out, args.force)
-    reference = cached_reference(config, cache_dir(str(out)))
+    reference = announced_reference(config, cache_dir(str(out)), args.quiet)
     store = open_store(out, config, args.study, resume=False)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     if not args.quiet:

@@ -61,15 +61,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def resolve_reference(
-    option: str | None, config: StudyConfig, out: Path
+    option: str | None, config: StudyConfig, out: Path, quiet: bool = False
 ) -> TrajectoryArrays | None:
     """The reference trajectory named by ``--reference`` (None, 'auto' or a file)."""
-    from altraj.orchestrator.reference import cached_reference, load_reference
+    from altraj.orchestrator.commands.output import announced_reference
+    from altraj.orchestrator.reference import load_reference
 
     if option is None:
         return None
     if option == "auto":
-        return cached_reference(config, out.resolve().parent)
+        return announced_reference(config, out.resolve().parent, quiet)
     return load_reference(option)
 
 
@@ -105,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
                 max_attempts=args.max_attempts or config.failures.max_attempts,  # None: config
             ),
             queue_allowance=args.queue,
-            reference=resolve_reference(args.reference, config, out),
+            reference=resolve_reference(args.reference, config, out, args.quiet),
             on_progress=None if args.quiet else progress_printer,
         )
     finally:

@@ -4,15 +4,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
-import sys
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 from altraj.common.errors import UserError
 from altraj.orchestrator.commands.common_args import add_config_argument, print_json
+from altraj.orchestrator.commands.output import (
+    ProgressPrinter,
+    announced_reference,
+    print_summary,
+)
 from altraj.orchestrator.config import StudyConfig, load_config, parse_config
 from altraj.orchestrator.study import StudySummary
 
@@ -101,30 +104,12 @@ def cache_dir(out: str | None) -> Path:
     return Path(base) / "altraj"
 
 
-def progress_printer(event: dict[str, Any]) -> None:
-    """One line per iteration on stderr: iteration, calls, max std, trajectory change."""
-    if event["event"] != "iteration":
-        return
-    change = event["change"]
-    change_s = "-" if change is None or math.isinf(change) else f"{change:.2e}"
-    std = " ".join(f"{s:.2e}" for s in event["max_std"])
-    err = ""
-    if "alt_mean_pct" in event:
-        err = f"  err h {event['alt_mean_pct']:.3f}% M {event['mach_mean_pct']:.3f}%"
-    filled = min(20, round(20 * event["calls"] / max(event["budget"], 1)))
-    bar = "#" * filled + "." * (20 - filled)
-    print(
-        f"iter {event['iteration']:3d}  [{bar}] {event['calls']:4d}/{event['budget']} calls  "
-        f"max std [{std}]  "
-        f"change {change_s}  t_end {event['t_end_s']:.1f} s{err}",
-        file=sys.stderr,
-        flush=True,
-    )
+progress_printer = ProgressPrinter()  # the progress table on stderr (commands/output.py)
 
 
 def run(args: argparse.Namespace) -> int:
     from altraj.orchestrator.evaluator import LocalEvaluator
-    from altraj.orchestrator.reference import cached_reference, load_reference
+    from altraj.orchestrator.reference import load_reference
     from altraj.orchestrator.store import StudyStore
     from altraj.orchestrator.study import Study, new_record
     from altraj.worker.models.representative import evaluate_point
@@ -144,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
     reference = (
         load_reference(args.reference)
         if args.reference
-        else cached_reference(config, cache_dir(args.out))
+        else announced_reference(config, cache_dir(args.out), args.quiet)
     )
     study = Study(
         config,
@@ -166,17 +151,3 @@ def run(args: argparse.Namespace) -> int:
 def summary_dict(summary: StudySummary) -> dict[str, Any]:
     """The JSON summary of a study (``--json``)."""
     return asdict(summary)
-
-
-def print_summary(summary: StudySummary, out: str | None) -> None:
-    """A short human summary on stdout."""
-    err = summary.error_vs_reference or {}
-    where = f"; store {out}" if out else ""
-    print(
-        f"study ({summary.strategy}, seed {summary.seed}): {summary.exact_calls} exact calls "
-        f"({summary.failed_calls} failed), {summary.iterations} iterations, "
-        f"{summary.wall_s:.1f} s{where}\n  stopped by {summary.stop_reason}: "
-        f"{summary.stop_message}\n  error vs reference: altitude "
-        f"{err.get('alt_mean_pct', float('nan')):.4f} %, Mach "
-        f"{err.get('mach_mean_pct', float('nan')):.4f} %"
-    )

@@ -12,6 +12,7 @@ import argparse
 import sys
 from importlib import import_module
 
+from altraj import __version__
 from altraj.common.errors import UserError
 
 # sub-command -> (module, one-line help)
@@ -30,6 +31,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "study": ("altraj.orchestrator.commands.study", "one in-process active-learning study"),
     "report": ("altraj.orchestrator.commands.report", "figures and a summary page of a study"),
     "adapters": ("altraj.worker.adapters.listing", "list built-in and plugin adapters"),
+    "config": (
+        "altraj.orchestrator.commands.config",
+        "the study config: defaults as TOML, JSON schema, reference page",
+    ),
     "bench": ("altraj.bench.cli", "benchmarks (model, decision, robustness, dispatch, speedup)"),
 }
 
@@ -43,6 +48,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
         description="Active-learning trajectory simulation of a hypersonic vehicle "
         "with an expensive aero-propulsive code.",
     )
+    parser.add_argument("--version", action="version", version=f"altraj {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     words = [a for a in argv or () if not a.startswith("-")]
     selected = "*" if argv is None else (words[0] if words else None)

@@ -10,7 +10,10 @@ other exception as a ``permanent`` one with the traceback tail.
 
 Signals: the first SIGTERM/SIGINT finishes the current job, sends its result and
 exits; a second one abandons the job (the token disappears, the orchestrator
-re-queues it). ``--drain`` exits once the orchestrator has no job to give.
+re-queues it). ``--drain`` exits once the orchestrator has no job to give; without
+``--stay`` the worker exits after the study's ``finished`` progress event (not after
+a stop on request, which ``--resume`` may continue). One line on stderr on connect
+and on exit (``--quiet``: none); ``-v`` logs one line per job.
 ``--processes N`` runs N independent worker processes (altraj.worker.pool).
 """
 
@@ -21,6 +24,7 @@ import logging
 import os
 import signal
 import socket
+import sys
 import threading
 import time
 import tomllib
@@ -46,6 +50,7 @@ from altraj.common.messages import (
     JobRequest,
     MessageError,
     NoJob,
+    Progress,
     Result,
     decode,
     decode_job_reply,
@@ -85,6 +90,8 @@ class WorkerOptions:
     adapter_options: dict[str, Any] = field(default_factory=dict)
     worker_id: str = ""
     drain: bool = False
+    stay: bool = False  # keep serving after the study finishes (the next study, a resume)
+    quiet: bool = False  # no line on connect and exit
 
     def __post_init__(self) -> None:
         StudyKeys(self.study)
@@ -161,11 +168,17 @@ class Worker:
             "pid": os.getpid(),
         }
         self.jobs_done = 0
+        self.finished_reason = ""  # set when the study's "finished" event arrives
 
     def run(self) -> int:
         """Serve jobs until stopped (or, with drain, until no job is given); returns 0."""
         token = self.session.liveliness().declare_token(self.keys.worker(self.worker_id))
-        log.info("worker %s serving study %s", self.worker_id, self.keys.study)
+        finished = self._watch_for_the_end()
+        self._say(
+            f"altraj worker {self.worker_id}: connected to "
+            f"{', '.join(self.options.transport.connect) or 'the Zenoh network'}, "
+            f"study {self.keys.study!r}, adapter {self.capabilities['adapter']}"
+        )
         backoff = BACKOFF_MIN_S
         job: Job | None = None
         try:
@@ -183,12 +196,51 @@ class Worker:
                             backoff = min(2 * backoff, BACKOFF_MAX_S)
                         self.stop.wait(pause)
                         continue
-                ack = self._send(self._evaluate(job))
+                result = self._evaluate(job)
+                ack = self._send(result)
                 self.jobs_done += 1
+                log.info(
+                    "job %s (attempt %d) %s in %.3g s, %s",
+                    job.job_id,
+                    job.attempt,
+                    "failed" if result.failure is not None else "done",
+                    result.wall_s,
+                    ack.status,
+                )
                 job = ack.job
         finally:
+            if finished is not None:
+                finished.undeclare()
             token.undeclare()
+        if self.finished_reason:
+            self._say(
+                f"altraj worker {self.worker_id}: study {self.keys.study!r} finished "
+                f"({self.finished_reason}) after {self.jobs_done} jobs here; exiting"
+            )
         return 0
+
+    def _say(self, line: str) -> None:
+        if not self.options.quiet:
+            print(line, file=sys.stderr, flush=True)
+
+    def _watch_for_the_end(self) -> zenoh.Subscriber | None:
+        """Subscribe to the study's progress: its ``finished`` event stops this worker
+        after its current job (unless ``stay``, or the study was only stopped on
+        request and may be resumed)."""
+        if self.options.stay:
+            return None
+
+        def on_progress(sample: zenoh.Sample) -> None:
+            try:
+                event = decode(Progress, sample.payload.to_bytes())
+            except MessageError:
+                return
+            reason = str(event.data.get("reason", ""))
+            if event.event == "finished" and reason != "stopped":
+                self.finished_reason = reason or "finished"
+                self.stop.set()
+
+        return self.session.declare_subscriber(self.keys.progress, on_progress)
 
     def _pull(self) -> Job | NoJob | None:
         """One pull; None when no orchestrator answered (not up, or timed out)."""
@@ -337,8 +389,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--processes", type=int, default=1, metavar="N", help="worker processes")
     parser.add_argument("--drain", action="store_true", help="exit once no job is given")
+    parser.add_argument(
+        "--stay",
+        action="store_true",
+        help="keep serving after the study finishes (default: exit when it does)",
+    )
+    parser.add_argument(
+        "--quiet", action="store_true", help="no line on stderr on connect and on exit"
+    )
     parser.add_argument("--id", dest="worker_id", default="", help="worker id (default host-pid)")
-    parser.add_argument("-v", "--verbose", action="store_true", help="log every job")
+    parser.add_argument("-v", "--verbose", action="store_true", help="one log line per job")
     add_transport_arguments(parser)
 
 
@@ -373,6 +433,8 @@ def options_from_args(args: argparse.Namespace) -> WorkerOptions:
         adapter_options=adapter_options,
         worker_id=args.worker_id,
         drain=args.drain,
+        stay=args.stay,
+        quiet=args.quiet,
     )
 
 

@@ -17,6 +17,7 @@ below tolerance. Numbers have two significant digits.
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -54,11 +55,13 @@ def bar(calls: int, budget: int, predicted: int | None, width: int = BAR) -> str
     return "[" + "".join(cells) + "]"
 
 
-def progress_header() -> str:
-    """The column labels of :func:`progress_row` (the same widths)."""
+def progress_header(errors: bool = True) -> str:
+    """The column labels of :func:`progress_row` (the same widths); ``errors``: with
+    the columns of the error against the reference."""
     std = "".join(f"{'std ' + label:>{w}}" for label, w in zip(STD_LABELS, STD_WIDTHS, strict=True))
     calls, err = "calls vs budget", f"{'err h %':>7} {'M %':>7}"
-    return f"{'it':>4}  {calls:<{BAR + 11}}  {std}{'change':>10} {'stop':>5}  {err}"
+    line = f"{'it':>4}  {calls:<{BAR + 11}}  {std}{'change':>10} {'stop':>5}  {err}"
+    return line if errors else line[: -len(err)].rstrip()
 
 
 def progress_row(event: dict[str, Any]) -> str:
@@ -93,9 +96,22 @@ class ProgressPrinter:
         if event["event"] != "iteration":
             return
         if self._last_iteration is None or event["iteration"] <= self._last_iteration:
-            print(progress_header(), file=sys.stderr, flush=True)
+            print(progress_header("alt_mean_pct" in event), file=sys.stderr, flush=True)
         self._last_iteration = event["iteration"]
         print(progress_row(event), file=sys.stderr, flush=True)
+
+
+def command_wall_s() -> float:
+    """Wall time [s] since this process started (Linux: from /proc, so Python's start-up
+    counts), else since this module was imported."""
+    try:
+        with open("/proc/self/stat", encoding="ascii") as f:
+            start_ticks = int(f.read().rpartition(")")[2].split()[19])
+        with open("/proc/uptime", encoding="ascii") as f:
+            uptime = float(f.read().split()[0])
+        return max(0.0, uptime - start_ticks / os.sysconf("SC_CLK_TCK"))
+    except (OSError, ValueError, IndexError):
+        return time.perf_counter() - STARTED
 
 
 def stop_sentence(reason: str, message: str) -> str:
@@ -114,7 +130,7 @@ def print_summary(summary: StudySummary, out: str | None) -> None:
     """A short human summary on stdout; the wall time is the whole command's."""
     err = summary.error_vs_reference or {}
     where = f"\n  store: {out}" if out else ""
-    wall = time.perf_counter() - STARTED
+    wall = command_wall_s()
     errors = (
         f"\n  error vs reference: altitude {sig(err.get('alt_mean_pct'), 3)} %, "
         f"Mach {sig(err.get('mach_mean_pct'), 3)} % (mean relative, direct RK45)"

@@ -54,6 +54,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--study", default="local", help="study name (default local)")
     parser.add_argument(
+        "--listen",
+        metavar="ENDPOINT",
+        help="Zenoh endpoint of the embedded router, e.g. tcp/127.0.0.1:7447, so that a "
+        "monitor can be started before the study (default: a free port on 127.0.0.1)",
+    )
+    parser.add_argument(
         "--plot",
         metavar="FILE.png",
         help="trajectory plot (default FILE.png next to --out, if matplotlib)",
@@ -71,9 +77,32 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def listen_endpoint(option: str | None) -> tuple[str, str]:
+    """(endpoint the router listens on, endpoint the local workers connect to) for
+    ``--listen`` (None: a free port on 127.0.0.1). A port in use is refused here, in one
+    line, rather than by the router."""
+    if option is None:
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        return endpoint, endpoint
+    protocol, _, address = option.partition("/")
+    host, _, port = address.rpartition(":")
+    if protocol != "tcp" or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise UserError(f"--listen {option!r}: need tcp/HOST:PORT, e.g. tcp/127.0.0.1:7447")
+    host = host.strip("[]")
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as s:
+        try:
+            s.bind((host, int(port)))
+        except OSError as exc:
+            raise UserError(f"--listen {option}: cannot listen there: {exc.strerror}") from None
+    local = "127.0.0.1" if host in ("0.0.0.0", "") else ("::1" if host == "::" else host)
+    return option, f"tcp/{'[' + local + ']' if ':' in local else local}:{port}"
+
+
 def start_workers(n: int, endpoint: str, study: str, cost: float) -> list[subprocess.Popen]:
     """N worker processes (started before this process opens any Zenoh session)."""
-    cmd = altraj_command("worker", "--connect", endpoint, "--study", study, "--cost", repr(cost))
+    cmd = altraj_command(
+        "worker", "--connect", endpoint, "--study", study, "--cost", repr(cost), "--quiet"
+    )
     return spawn([[*cmd, "--id", f"{study}-w{i}"] for i in range(n)])
 
 
@@ -105,13 +134,14 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--cost must be >= 0 seconds, got {args.cost}")
     configure_logging(args)
     config = apply_overrides(load_config(args.config), args)
+    listen, endpoint = listen_endpoint(args.listen)
     out = fresh_default("altraj-run") if args.out is None else writable_store(args.out, args.force)
     reference = announced_reference(config, cache_dir(str(out)), args.quiet)
     store = open_store(out, config, args.study, resume=False)
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
     if not args.quiet:
         print(
-            f"altraj run: {args.workers} workers on {endpoint}, study {args.study!r}, store {out}",
+            f"altraj run: {args.workers} workers on {listen}, study {args.study!r}, store {out}\n"
+            f"  watch it: altraj monitor --connect {endpoint} --study {args.study}",
             file=sys.stderr,
         )
     os.environ.setdefault("ZENOH_LOG", "error")
@@ -121,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
             config,
             args.study,
             store,
-            router_transport((endpoint,)),
+            router_transport((listen,)),
             reference=reference,
             dispatcher_config=DispatcherConfig(max_attempts=config.failures.max_attempts),
             on_progress=None if args.quiet else progress_printer,

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import socket
+import sys
 from pathlib import Path
 
 from altraj.common.errors import UserError
 from altraj.common.logs import add_logging_arguments, configure_logging
-from altraj.common.session import add_transport_arguments, transport_from_args
+from altraj.common.session import TransportConfig, add_transport_arguments, transport_from_args
 from altraj.orchestrator.commands.common_args import add_config_argument, print_json
 from altraj.orchestrator.commands.study import (
     add_study_overrides,
@@ -74,6 +76,22 @@ def resolve_reference(
     return load_reference(option)
 
 
+def _announce(args: argparse.Namespace, transport: TransportConfig, out: Path, done: int) -> None:
+    """The first line on stderr, once the router listens: where, which study, which store."""
+    if args.quiet:
+        return
+    resumed = f" (resumed: {done} exact calls done)" if args.resume else ""
+    host = socket.gethostname()
+    endpoint = transport.listen[0].replace("0.0.0.0", host).replace("[::]", host)
+    print(
+        f"altraj orchestrator: study {args.study!r} listening on {', '.join(transport.listen)}, "
+        f"store {out}{resumed}\n"
+        f"  workers: altraj worker --connect {endpoint} --study {args.study}",
+        file=sys.stderr,
+        flush=True,
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     from altraj.orchestrator.config import load_config
     from altraj.orchestrator.dispatcher import DispatcherConfig
@@ -95,12 +113,13 @@ def run(args: argparse.Namespace) -> int:
     else:
         config = apply_overrides(load_config(args.config), args)
     store = open_store(out, config, args.study, args.resume)
+    transport = transport_from_args(args, mode="router")
     try:
         summary = serve_study(
             config,
             args.study,
             store,
-            transport_from_args(args, mode="router"),
+            transport,
             dispatcher_config=DispatcherConfig(
                 lease_s=args.lease,
                 max_attempts=args.max_attempts or config.failures.max_attempts,  # None: config
@@ -108,6 +127,7 @@ def run(args: argparse.Namespace) -> int:
             queue_allowance=args.queue,
             reference=resolve_reference(args.reference, config, out, args.quiet),
             on_progress=None if args.quiet else progress_printer,
+            on_ready=lambda study: _announce(args, transport, out, len(store.record.doe)),
         )
     finally:
         store.close()

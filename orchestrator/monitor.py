@@ -4,13 +4,16 @@ Subscribes to ``altraj/<study>/progress`` and queries ``altraj/<study>/status``
 (at start and every ``--every`` seconds, since progress may be lost). Draws a
 small live view redrawn in place, or with ``--json`` prints one JSON line per
 message received (status snapshots and progress events, as on the wire).
-Exits on Ctrl-C / SIGTERM, or after a progress event ``finished``.
+Exits on Ctrl-C / SIGTERM, or after a progress event ``finished`` (having drawn the
+finished study). The view fits 100 columns: the dispatcher's job counters, the GPs'
+largest standard deviation per output, the stop rule's progress, the rate of exact
+calls and the ETA to the stop the stagnation trend predicts and to the budget.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import math
 import queue
 import signal
 import sys
@@ -29,26 +32,46 @@ STATUS_TIMEOUT_S = 2.0
 RATE_WINDOW_S = 300.0  # calls per minute over the last five minutes
 
 
+WIDTH = 100  # columns of the view
+STD_LABELS = ("CD", "CL", "Cm", "mdot")  # the outputs, in the order of max_std
+STD_UNITS = ("", "", "", " kg/s")
+
+
 class View:
-    """What the terminal view shows, updated from status snapshots and progress events."""
+    """What the terminal view shows, updated from status snapshots and progress events.
+
+    Status snapshots are the truth when they arrive (every ``--every`` s); progress
+    events (which may be lost) keep the view current in between and give the final
+    frame: after ``stopped`` / ``finished`` the view shows the study's end."""
 
     def __init__(self, study: str) -> None:
         self.study = study
         self.status: Status | None = None
+        self.status_time: float | None = None
         self.last_event = ""
         self.iteration: dict[str, Any] = {}
         self.done_times: deque[float] = deque()
+        self.finished: dict[str, Any] | None = None
 
     def on_status(self, status: Status) -> None:
         self.status = status
+        self.status_time = status.time
         self.iteration.update({k: v for k, v in status.study_status.items() if v is not None})
 
     def on_progress(self, event: Progress) -> None:
-        self.last_event = f"{event.event} {json.dumps(event.data, sort_keys=True)}"[:120]
-        if event.event == "job" and event.data.get("state") in ("done", "failed"):
+        self.last_event = describe_event(event)
+        data = event.data
+        if event.event == "job" and data.get("state") in ("done", "failed"):
             self.done_times.append(event.time)
         elif event.event == "iteration":
-            self.iteration.update(event.data)
+            self.iteration.update(data)
+            self.iteration["trajectory_change"] = data.get("change")
+        if isinstance(data.get("calls"), int):
+            self.iteration["calls_done"] = data["calls"]  # every study event carries it
+        if event.event in ("stopped", "finished"):
+            self.finished = {**(self.finished or {}), **data}
+            self.iteration["state"] = "finished" if event.event == "finished" else "stopping"
+            self.iteration["stop_reason"] = data.get("reason") or self.iteration.get("stop_reason")
         while self.done_times and self.done_times[0] < time.time() - RATE_WINDOW_S:
             self.done_times.popleft()
 
@@ -60,34 +83,127 @@ class View:
 
     def lines(self) -> list[str]:
         it = self.iteration
+        calls, budget = it.get("calls_done"), it.get("calls_budget") or it.get("budget")
+        of_budget = f" of {budget}" if isinstance(budget, int) else ""
+        state = it.get("state", "-")
+        if it.get("stop_reason") and state != "running":
+            state = f"{state} ({it['stop_reason']})"
+        mode = " ".join(str(it[k]) for k in ("mode", "strategy") if it.get(k))
         out = [
-            f"study {self.study}   iteration {it.get('iteration', '-')}"
-            f"   state {it.get('state', '-')}"
+            f"study {self.study}   {state}   iteration {it.get('iteration', '-')}"
+            + (f" ({mode})" if mode else "")
+            + f"   exact calls {calls if calls is not None else '-'}{of_budget}"
         ]
         if self.status is not None:
             d = self.status.dispatcher
             idle = sum(w.job_id is None for w in d.workers)
+            when = time.strftime("%H:%M:%S", time.localtime(self.status_time or time.time()))
             out.append(
-                f"calls  done {d.done}  running {d.running}  queued {d.queued}  failed {d.failed}"
-                f"  requeued {d.requeued}  rejected {d.rejected}{'  PAUSED' if d.paused else ''}"
+                f"jobs     done {d.done}  running {d.running}  queued {d.queued}  "
+                f"failed {d.failed}  requeued {d.requeued}  rejected {d.rejected}"
+                f"{'  PAUSED' if d.paused else ''}   (status {when})"
             )
-            out.append(f"workers live {len(d.workers)}  idle {idle}")
+            out.append(f"workers  {len(d.workers)} live, {idle} idle")
+        out.append("max std  " + format_std(it.get("max_std")))
+        out.append("stop     " + format_stop(it))
+        out.append("rate     " + self.format_eta(calls, budget, it.get("predicted_stop")))
+        if self.finished is not None:
+            out += format_result(self.finished)
+        out.append(f"last     {self.last_event or '-'}")
+        return [line[:WIDTH] for line in out]
+
+    def format_eta(self, calls: Any, budget: Any, predicted: Any) -> str:
         rate = self.calls_per_minute()
-        calls, budget = it.get("calls_done"), it.get("calls_budget")
-        eta = "-"
-        if rate > 0 and isinstance(calls, int | float) and isinstance(budget, int | float):
-            eta = f"{max(0.0, budget - calls) / rate:.1f} min"
-        out.append(
-            f"trajectory change {_fmt(it.get('trajectory_change'))}"
-            f"   max std {_fmt(it.get('max_std'))}"
-            f"   calls/min {rate:.1f}   ETA to budget {eta}"
+        text = f"{rate:.3g} calls/min" if rate > 0 else "- calls/min"
+        if self.finished is not None or not isinstance(calls, int):
+            return text
+        for label, target in (("predicted stop", predicted), ("budget", budget)):
+            if isinstance(target, int):
+                eta = f"{_fmt(max(0, target - calls) / rate)} min" if rate > 0 else "-"
+                text += f"   ETA {label} ({target} calls) {eta}"
+        return text
+
+
+def _fmt(value: Any, digits: int = 2) -> str:
+    """A number with ``digits`` significant digits ("-" when unknown)."""
+    if not isinstance(value, int | float) or isinstance(value, bool) or not math.isfinite(value):
+        return "-"
+    if value != 0 and not 1e-3 <= abs(value) < 1e4:
+        return f"{value:.{digits - 1}e}"
+    return f"{value:#.{digits}g}".rstrip(".")
+
+
+def format_std(max_std: Any) -> str:
+    """``CD 2.7e-04  CL 1.9e-04  Cm 2.8e-05  mdot 0.51 kg/s`` (the GPs' largest
+    standard deviation along the surrogate trajectory, per output)."""
+    if not isinstance(max_std, list) or not max_std:
+        return "-"
+    labels = [*STD_LABELS, *(f"y{k}" for k in range(len(STD_LABELS), len(max_std)))]
+    units = [*STD_UNITS, *([""] * len(max_std))]
+    return "  ".join(
+        f"{label} {_fmt(v)}{unit}" for label, v, unit in zip(labels, max_std, units, strict=False)
+    )
+
+
+def format_stop(it: dict[str, Any]) -> str:
+    """The stop rule's progress: change against tolerance, patience count, budget rule."""
+    rule = it.get("stop_rule")
+    change = f"change {_fmt(it.get('trajectory_change'))}"
+    if rule is None:
+        return change
+    if rule == "budget":
+        return f"{change}   rule: budget only"
+    tol = f" (tolerance {_fmt(it.get('tolerance'), 1)}"
+    below = (
+        f", {it.get('below', 0)} of {it.get('patience', '-')} below)" if "patience" in it else ")"
+    )
+    band = f"   band width {_fmt(it['band_width'])}" if "band_width" in it else ""
+    return f"{change}{tol}{below}{band}   rule: {rule}"
+
+
+def format_result(data: dict[str, Any]) -> list[str]:
+    """The finished study: why it stopped and, when known, its error."""
+    lines = ["result   " + str(data.get("message") or data.get("reason") or "finished")]
+    err = data.get("error_vs_reference")
+    if isinstance(err, dict):
+        lines.append(
+            f"error    altitude {_fmt(err.get('alt_mean_pct'), 3)} %, "
+            f"Mach {_fmt(err.get('mach_mean_pct'), 3)} % (mean relative, vs the direct reference)"
         )
-        out.append(f"last event: {self.last_event or '-'}")
-        return out
+    return lines
 
 
-def _fmt(value: Any) -> str:
-    return f"{value:.4g}" if isinstance(value, int | float) else "-"
+def describe_event(event: Progress) -> str:
+    """A progress event as one readable line (time, what happened)."""
+    d = event.data
+    when = time.strftime("%H:%M:%S", time.localtime(event.time))
+    kind = event.event
+    if kind == "job":
+        what = f"job {d.get('job_id')} {d.get('state')}"
+        if d.get("worker_id"):
+            what += f" on {d['worker_id']}"
+        if d.get("attempt", 1) != 1:
+            what += f" (attempt {d['attempt']})"
+        if d.get("reason") or d.get("message"):
+            what += f": {d.get('reason') or d.get('message')}"
+    elif kind in ("job_finished", "job_failed"):
+        state = "finished" if kind == "job_finished" else f"failed ({d.get('failure_class')})"
+        what = f"job {d.get('job_id')} {state}, {d.get('calls')} exact calls"
+        if kind == "job_failed" and d.get("message"):
+            what += f": {d['message']}"
+    elif kind == "iteration":
+        what = f"iteration {d.get('iteration')}: {d.get('calls')} exact calls"
+        what += f", change {_fmt(d.get('change'))}"
+    elif kind == "worker":
+        what = f"worker {d.get('worker_id')} {d.get('state')}"
+    elif kind == "rejected":
+        what = f"result of job {d.get('job_id')} from {d.get('worker_id')} rejected: "
+        what += str(d.get("reason"))
+    elif kind in ("stopped", "finished"):
+        what = f"study {kind}: {d.get('reason') or '-'}"
+    else:
+        what = f"{kind} " + " ".join(f"{k}={v}" for k, v in sorted(d.items()))
+    return " ".join(f"{when} {what}".split())[: WIDTH - 9]
 
 
 def query_status(session: zenoh.Session, keys: StudyKeys) -> Status | None:

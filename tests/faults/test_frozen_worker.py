@@ -46,4 +46,6 @@ def test_frozen_worker_job_reruns_and_its_late_result_is_not_recorded(
     assert [r.worker for r in rows] == ["steady"]
     ends = [e for e in faults.evaluations_log() if e["event"] == "end" and e["job_id"] == job_id]
     assert sorted(e["pid"] for e in ends) == sorted([frozen.pid, faults.workers["steady"].pid])
-    assert frozen.poll() is None  # it survived and went back to work
+    # it survived and went back to work (running, or gone with exit status 0 once the
+    # study's "finished" event reached it)
+    assert frozen.poll() in (None, 0)

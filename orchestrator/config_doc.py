@@ -162,3 +162,21 @@ def config_markdown() -> str:
 def config_schema() -> str:
     """The JSON schema of the study config (pydantic's), indented."""
     return json.dumps(StudyConfig.model_json_schema(), indent=2) + "\n"
+
+
+def toml_document(data: dict[str, Any]) -> str:
+    """A nested mapping of JSON values as TOML: scalars and arrays first, then one
+    ``[table]`` per nested mapping (None values are left out: TOML has no null)."""
+    lines: list[str] = []
+
+    def table(values: dict[str, Any], name: str) -> None:
+        leaves = [(k, v) for k, v in values.items() if not isinstance(v, dict) and v is not None]
+        if name and leaves:
+            lines.extend(["", f"[{name}]"] if lines else [f"[{name}]"])
+        lines.extend(f"{k} = {toml_value(v)}" for k, v in leaves)
+        for k, v in values.items():
+            if isinstance(v, dict):
+                table(v, f"{name}.{k}" if name else k)
+
+    table(data, "")
+    return "\n".join(lines) + "\n"

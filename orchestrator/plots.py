@@ -26,6 +26,8 @@ if TYPE_CHECKING:
 
 DPI = 110
 REFERENCE_STYLE = {"color": "k", "lw": 2.2, "ls": "-"}
+#: Okabe & Ito's colour-blind-safe qualitative palette (no black: black is the reference)
+PALETTE = ("#0072B2", "#E69F00", "#009E73", "#CC79A7", "#D55E00", "#56B4E9", "#F0E442")
 
 # (column of z, axis label, factor from stored units to plotted units)
 ZVar = tuple[int, str, float]
@@ -33,6 +35,11 @@ ALTITUDE: ZVar = (IDX_H, "altitude [km]", 1e-3)
 MACH: ZVar = (IDX_MACH, "Mach [-]", 1.0)
 ALPHA: ZVar = (IDX_ALPHA, "angle of attack [deg]", 1.0)
 TIME_PANELS: tuple[ZVar, ...] = (ALTITUDE, MACH, ALPHA)
+RESIDUAL_PANELS: tuple[ZVar, ...] = (
+    (IDX_H, "altitude [m]", 1.0),
+    (IDX_MACH, "Mach [-]", 1.0),
+    (IDX_ALPHA, "angle of attack [deg]", 1.0),
+)
 
 
 def pyplot():
@@ -86,24 +93,61 @@ def _draw_curve(ax: Axes, curve: Curve, var: ZVar) -> None:
         )
 
 
+def residual(
+    traj: TrajectoryArrays, reference: TrajectoryArrays, col: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(t, surrogate - reference) of column ``col`` of z at the reference's step times
+    within the surrogate's time span; the surrogate is interpolated between its steps
+    by a cubic spline (linear with fewer than 4 steps)."""
+    from scipy.interpolate import CubicSpline
+
+    inside = (reference.t >= traj.t[0]) & (reference.t <= traj.t[-1])
+    t = reference.t[inside]
+    if len(traj.t) >= 4 and np.all(np.diff(traj.t) > 0):
+        values = CubicSpline(traj.t, traj.z[:, col])(t)
+    else:
+        values = np.interp(t, traj.t, traj.z[:, col])
+    return t, values - reference.z[inside, col]
+
+
 def time_history_figure(
-    reference: TrajectoryArrays | None, curves: list[Curve], title: str
+    reference: TrajectoryArrays | None,
+    curves: list[Curve],
+    title: str,
+    residuals: bool = False,
 ) -> Figure:
     """Altitude, Mach and angle of attack against time, one panel each: the
     reference in black, each curve dashed (with its band when it has one); one
-    legend under the panels."""
+    legend under the panels. With ``residuals`` (and a reference) a second row shows
+    each curve minus the reference (symmetric-log scale: early iterations are far off,
+    late ones close; the linear range is the last curve's largest residual)."""
     plt = pyplot()
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4.4), layout="constrained")
-    for ax, var in zip(axes, TIME_PANELS, strict=True):
+    rows = 2 if residuals and reference is not None else 1
+    fig, axes = plt.subplots(
+        rows, 3, figsize=(13, 4.4 * rows), layout="constrained", sharex=True, squeeze=False
+    )
+    for ax, var in zip(axes[0], TIME_PANELS, strict=True):
         if reference is not None:
             col, _, scale = var
             ax.plot(reference.t, reference.z[:, col] * scale, label="reference", **REFERENCE_STYLE)
         for curve in curves:
             _draw_curve(ax, curve, var)
-        ax.set_xlabel("time [s]")
         ax.set_ylabel(var[1])
         ax.grid(alpha=0.3)
-    figure_legend(fig, axes[0])
+    if rows == 2 and reference is not None:
+        for ax, (col, label, scale) in zip(axes[1], RESIDUAL_PANELS, strict=True):
+            last = 0.0
+            for curve in curves:
+                t, r = residual(curve.trajectory, reference, col)
+                ax.plot(t, r * scale, color=curve.color, lw=1.4)
+                last = float(np.max(np.abs(r * scale))) if len(r) else last
+            ax.axhline(0.0, **REFERENCE_STYLE)
+            ax.set_yscale("symlog", linthresh=max(last, 1e-12), linscale=2.0)
+            ax.set_ylabel(f"surrogate - reference\n{label}")
+            ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    figure_legend(fig, axes[0][0])
     fig.suptitle(title)
     return fig
 

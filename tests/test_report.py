@@ -99,7 +99,7 @@ def test_report_command_writes_figures_and_summary(
     assert main(["report", str(study_path), "--robustness", str(robustness_file)]) == 0
     out_dir = default_out_dir(study_path)
     assert out_dir == study_path.parent / "study_report"
-    names = ["trajectory", "doe_first", "doe_final", "convergence", "robustness"]
+    names = ["trajectory", "error_calls", "doe_first", "doe_final", "convergence", "robustness"]
     expected = [out_dir / f"{n}.png" for n in names] + [
         out_dir / "index.md",
         out_dir / "index.html",
@@ -141,15 +141,28 @@ def test_trajectory_figure_draws_reference_and_chosen_iterations(data: ReportDat
     fig = trajectory_figure(data)
     its = data.record.iterations
     chosen = chosen_iterations(len(its))
-    assert len(fig.axes) == 3
-    assert [ax.get_ylabel() for ax in fig.axes] == [
+    assert len(fig.axes) == 6  # values, then residuals against the reference
+    top, residuals = fig.axes[:3], fig.axes[3:]
+    assert [ax.get_ylabel() for ax in top] == [
         "altitude [km]",
         "Mach [-]",
         "angle of attack [deg]",
     ]
-    assert all(ax.get_xlabel() == "time [s]" for ax in fig.axes)
+    assert [ax.get_ylabel().split("\n")[0] for ax in residuals] == ["surrogate - reference"] * 3
+    assert all(ax.get_xlabel() == "time [s]" for ax in residuals)
     assert all(len(ax.lines) == 1 + len(chosen) for ax in fig.axes)
     assert not any(ax.collections for ax in fig.axes)  # no band stored
+    # the residual is the surrogate minus the reference, in metres, at the reference's times
+    last = its[chosen[-1]].trajectory
+    line = residuals[0].lines[-2]  # the last chosen iteration (the zero line is last)
+    from scipy.interpolate import CubicSpline
+
+    t = line.get_xdata()
+    expected = CubicSpline(last.t, last.z[:, 0])(t) - np.interp(
+        t, data.reference.t, data.reference.z[:, 0]
+    )
+    np.testing.assert_allclose(line.get_ydata(), expected, atol=1e-9)
+    assert len({line.get_color() for line in top[0].lines}) == 1 + len(chosen)  # distinct colours
     assert _legend_texts(fig) == ["reference"] + [
         f"iteration {its[i].index} ({its[i].n_calls} calls)" for i in chosen
     ]
@@ -169,7 +182,7 @@ def test_trajectory_figure_draws_stored_bands(study_path: Path, tmp_path: Path) 
     data = load_report_data(banded)
     fig = trajectory_figure(data)
     n_curves = len(chosen_iterations(len(data.record.iterations)))
-    assert [len(ax.collections) for ax in fig.axes] == [n_curves, n_curves, 0]
+    assert [len(ax.collections) for ax in fig.axes] == [n_curves, n_curves, 0, 0, 0, 0]
     _close(fig)
 
 
@@ -183,14 +196,21 @@ def test_doe_figure_at_the_first_iteration(data: ReportData) -> None:
     ]
     n_initial = sum(r.iteration == 0 for r in data.record.doe)
     assert _legend_texts(fig) == [
+        "prior corridor",
+        "domain bounds",
         "reference",
         f"iteration 0 ({first.n_calls} calls)",
         f"initial DoE ({n_initial})",
         f"selected at iteration 0 ({len(first.selected_z)})",
     ]
     for ax in fig.axes:
-        assert len(ax.lines) == 2 and len(ax.collections) == 2
-        assert len(ax.collections[1].get_offsets()) == len(first.selected_z)
+        # the corridor's legend entry, the domain box, the reference, the trajectory;
+        # the corridor (filled contour), the initial DoE, the selected points
+        assert len(ax.lines) == 4 and len(ax.collections) == 3
+        assert len(ax.collections[2].get_offsets()) == len(first.selected_z)
+    domain = fig.axes[0].lines[1]
+    assert (min(domain.get_xdata()), max(domain.get_xdata())) == (4.0, 10.0)
+    assert (min(domain.get_ydata()), max(domain.get_ydata())) == (15.0, 40.0)
     _close(fig)
 
 
@@ -201,7 +221,7 @@ def test_doe_figure_at_the_last_iteration_colours_the_infill(data: ReportData) -
     assert fig.axes[2].get_ylabel() == "iteration that added the point"
     infill = [r for r in data.record.doe if 0 < r.iteration <= last.index and r.ok]
     assert f"infill points ({len(infill)})" in _legend_texts(fig)
-    colours = fig.axes[0].collections[1].get_array()
+    colours = fig.axes[0].collections[2].get_array()
     np.testing.assert_array_equal(colours, [r.iteration for r in infill])
     _close(fig)
 
@@ -339,3 +359,36 @@ def test_plot_reference_and_plot_study_still_write_pngs(data: ReportData, tmp_pa
     plot_study(data.reference, data.record.iterations[-1].trajectory, tmp_path / "s.png", "t")
     for name in ("reference.png", "s.png"):
         assert (tmp_path / name).read_bytes()[:8] == PNG_SIGNATURE
+
+
+def test_error_calls_figure_marks_the_reference_and_the_floor(data: ReportData) -> None:
+    from altraj.orchestrator.report.figures import error_calls_figure
+
+    assert data.floor is not None and all(f > 0 for f in data.floor)
+    fig = error_calls_figure(data)
+    (ax,) = fig.axes
+    assert ax.get_xscale() == ax.get_yscale() == "log"
+    calls = [it.n_calls for it in data.record.iterations]
+    np.testing.assert_array_equal(ax.lines[0].get_xdata(), calls)
+    np.testing.assert_allclose(ax.lines[0].get_ydata(), data.errors[:, 0])
+    labels = [line.get_label() for line in ax.lines]
+    ref_calls = data.reference.attrs["exact_calls"]
+    assert f"direct reference: {ref_calls} calls" in labels
+    assert any(label.startswith("metric floor, altitude") for label in labels)
+    _close(fig)
+
+
+def test_page_shows_provenance_and_config(study_path: Path, tmp_path: Path) -> None:
+    import tomllib
+
+    from altraj.orchestrator.config import parse_config
+    from altraj.orchestrator.report import build_report
+
+    build_report(study_path, out=tmp_path / "r")
+    page = (tmp_path / "r" / "index.html").read_text()
+    record = load_report_data(study_path).record
+    assert record.provenance["numpy"] in page and "eclipse-zenoh" in page
+    assert record.provenance["config_hash"] in page
+    markdown = (tmp_path / "r" / "index.md").read_text()
+    toml = markdown.split("```toml\n")[1].split("```")[0]
+    assert parse_config(tomllib.loads(toml)) == parse_config(json.loads(record.config_json))

@@ -17,11 +17,18 @@ from altraj.orchestrator.report.data import ReportData, load_report_data
 from altraj.orchestrator.report.figures import (
     convergence_figure,
     doe_figure,
+    error_calls_figure,
     robustness_figure,
     strategy_label,
     trajectory_figure,
 )
-from altraj.orchestrator.report.page import FigureEntry, summary_rows, write_html, write_markdown
+from altraj.orchestrator.report.page import (
+    FigureEntry,
+    config_toml,
+    summary_rows,
+    write_html,
+    write_markdown,
+)
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -36,12 +43,18 @@ def default_out_dir(study: str | Path) -> Path:
 CAPTIONS: dict[str, str] = {
     "trajectory.png": "Altitude, Mach and angle of attack against time: the reference (black) "
     "and the surrogate trajectory at the first, ~1/3, ~2/3 and last iterations, with the "
-    "trajectory band when the study stores one (paper Figs 8, 11).",
+    "trajectory band when the study stores one (paper Figs 8, 11); below, each of them minus "
+    "the reference (symmetric-log scale).",
+    "error_calls.png": "Mean relative error of altitude and Mach against the reference at "
+    "each iteration, against the exact calls spent (log-log); the dashed line is the direct "
+    "reference's exact calls, the dotted lines the floor of the metric (the reference "
+    "integrated again with rtol and atol halved).",
     "doe_first.png": "Initial DoE in the altitude-Mach and alpha-Mach planes, the first "
-    "surrogate trajectory and the points it selected (paper Fig. 9).",
+    "surrogate trajectory and the points it selected, the prior corridor (shaded) and the "
+    "domain bounds (dashed) (paper Fig. 9).",
     "doe_final.png": "DoE at the last iteration in the altitude-Mach and alpha-Mach planes, "
     "infill points coloured by the iteration that added them, the last surrogate trajectory "
-    "and the reference (paper Figs 10, 12).",
+    "and the reference, the prior corridor and the domain bounds (paper Figs 10, 12).",
     "convergence.png": "Per iteration: mean relative error of altitude and Mach against the "
     "reference, exact calls, max GP standard deviation of each output along the trajectory, "
     "and the trajectory change watched by the stagnation rule.",
@@ -60,6 +73,7 @@ def figure_builders(data: ReportData) -> dict[str, Callable[[], Figure]]:
     robustness = data.robustness
     candidates: dict[str, Callable[[], Figure] | None] = {
         "trajectory.png": partial(trajectory_figure, data),
+        "error_calls.png": partial(error_calls_figure, data) if many else None,
         "doe_first.png": partial(doe_figure, data, 0) if many else None,
         "doe_final.png": partial(doe_figure, data, -1),
         "convergence.png": partial(convergence_figure, data) if many else None,
@@ -85,8 +99,9 @@ def build_report(
         figures.append(FigureEntry(filename, CAPTIONS[filename]))
     title = f"altraj study report: {data.path.name} ({strategy_label(data.record.strategy)})"
     rows = summary_rows(data)
+    config = config_toml(data.record.config_json)
     return [
         *(out_dir / f.filename for f in figures),
-        write_markdown(out_dir / "index.md", title, rows, figures),
-        write_html(out_dir / "index.html", title, rows, figures),
+        write_markdown(out_dir / "index.md", title, rows, figures, config),
+        write_html(out_dir / "index.html", title, rows, figures, config),
     ]

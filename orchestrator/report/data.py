@@ -63,6 +63,7 @@ class ReportData:
     errors: NDArray[np.float64]
     bands: dict[int, Band] = field(default_factory=dict)
     robustness: Robustness | None = None
+    floor: tuple[float, float] | None = None  # metric floor [%] (altitude, Mach)
 
 
 def load_report_data(
@@ -92,7 +93,37 @@ def load_report_data(
         errors=iteration_errors(record, ref, recompute=given is not None),
         bands=read_bands(path),
         robustness=load_robustness(robustness) if robustness is not None else None,
+        floor=metric_floor(record.config_json, ref),
     )
+
+
+def metric_floor(
+    config_json: str, reference: TrajectoryArrays | None
+) -> tuple[float, float] | None:
+    """The floor of the error metric [%] (altitude, Mach): the direct trajectory
+    integrated again with rtol and atol halved, measured against the reference.
+    Below it an error measures agreement with one discretisation, not accuracy
+    (docs/benchmarks.md). Known only for a reference computed by altraj with the
+    representative model for this very scenario (its ``scenario`` attribute); None
+    otherwise (a reference from another code cannot be recomputed here)."""
+    from altraj.orchestrator.config import parse_config
+    from altraj.orchestrator.reference import ReferenceError, compute_reference, scenario_hash
+    from altraj.orchestrator.study import reference_errors
+
+    if reference is None or "scenario" not in reference.attrs:
+        return None
+    config = parse_config(json.loads(config_json), "stored config")
+    if scenario_hash(config) != reference.attrs["scenario"]:
+        return None
+    integrator = config.integrator.model_copy(
+        update={"rtol": config.integrator.rtol / 2, "atol": [a / 2 for a in config.integrator.atol]}
+    )
+    try:
+        finer = compute_reference(config.model_copy(update={"integrator": integrator}))
+    except ReferenceError:
+        return None
+    errors = reference_errors(reference, finer.trajectory)
+    return errors["alt_mean_pct"], errors["mach_mean_pct"]
 
 
 def iteration_errors(

@@ -14,11 +14,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from altraj.common.domain import N_Z, Y_NAMES, Y_UNITS
+from altraj.common.domain import IDX_H, IDX_MACH, N_Z, Y_NAMES, Y_UNITS
+from altraj.orchestrator.config import StudyConfig, parse_config
 from altraj.orchestrator.plots import (
     ALPHA,
     ALTITUDE,
     MACH,
+    PALETTE,
     REFERENCE_STYLE,
     Curve,
     ZVar,
@@ -57,20 +59,62 @@ def _calls_label(data: ReportData, index: int) -> str:
 def trajectory_figure(data: ReportData) -> Figure:
     """Altitude, Mach, alpha against time: the reference and the surrogate at the
     chosen iterations, with the trajectory band where the store holds one."""
-    plt = pyplot()
     indices = chosen_iterations(len(data.record.iterations))
-    colors = plt.get_cmap("plasma")(np.linspace(0.1, 0.75, len(indices)))
     curves = [
         Curve(
             trajectory=data.record.iterations[i].trajectory,
             label=_calls_label(data, i),
-            color=tuple(color),
+            color=PALETTE[k % len(PALETTE)],
             band=data.bands.get(data.record.iterations[i].index),
         )
-        for i, color in zip(indices, colors, strict=True)
+        for k, i in enumerate(indices)
     ]
     title = f"Surrogate trajectories against the reference ({strategy_label(data.record.strategy)})"
-    return time_history_figure(data.reference, curves, title)
+    return time_history_figure(data.reference, curves, title, residuals=True)
+
+
+def error_calls_figure(data: ReportData) -> Figure:
+    """The paper's key picture for one study: the error of each iteration's trajectory
+    against the exact calls spent so far (log-log), the direct reference's exact calls
+    marked, and the metric's floor drawn when it is known."""
+    plt = pyplot()
+    its = data.record.iterations
+    calls = np.array([it.n_calls for it in its], dtype=float)
+    errors = _positive(data.errors)
+    fig, ax = plt.subplots(figsize=(8, 5.2), layout="constrained")
+    for j, name in enumerate(("altitude", "Mach")):
+        ax.plot(calls, errors[:, j], "o-", ms=4, lw=1.5, color=PALETTE[j], label=name)
+        if data.floor is not None and data.floor[j] > 0:
+            ax.axhline(
+                data.floor[j],
+                color=PALETTE[j],
+                ls=":",
+                lw=1.5,
+                label=f"metric floor, {name}: {data.floor[j]:.2g} % (reference at rtol/2)",
+            )
+    ref_calls = None if data.reference is None else data.reference.attrs.get("exact_calls")
+    if ref_calls:
+        ax.axvline(
+            float(ref_calls),
+            color="k",
+            ls="--",
+            lw=1.5,
+            label=f"direct reference: {ref_calls} calls",
+        )
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    plain = plt.FuncFormatter(lambda v, _: f"{v:g}")
+    ax.xaxis.set_major_formatter(plain)
+    ax.xaxis.set_minor_formatter(plain)
+    ax.tick_params(axis="x", which="minor", labelsize="small")
+    ax.set_xlabel("exact calls (initial DoE included)")
+    ax.set_ylabel("mean relative error vs reference [%]")
+    ax.grid(alpha=0.3, which="both")
+    if np.isnan(errors).all():
+        _note(ax, "no reference: errors unknown")
+    ax.legend(fontsize="small")
+    fig.suptitle(f"Error against exact calls ({strategy_label(data.record.strategy)})")
+    return fig
 
 
 def _path(ax: Axes, traj: TrajectoryArrays, x: ZVar, y: ZVar, **style: Any) -> None:
@@ -106,6 +150,48 @@ def _doe_layers(data: ReportData, it: IterationRecord) -> list[tuple[NDArray, di
     return [(points, style) for points, style in layers if len(points)]
 
 
+CORRIDOR_COLOR = "#56B4E9"
+
+
+def _corridor(ax: Axes, config: StudyConfig, x: ZVar, y: ZVar, samples: int = 400) -> None:
+    """The prior corridor the initial DoE is drawn from (core/doe.py), shaded in the
+    (x, y) plane: the union over the prior's time span of the boxes prior +- half
+    widths; a variable the corridor does not bound (alpha) spans its whole domain."""
+    from altraj.orchestrator.core.doe import prior_at
+
+    prior = config.prior
+    centre = prior_at(np.linspace(0.0, 1.0, samples), prior)  # (samples, 3): h, M, m_prop
+    half = {IDX_H: prior.half_width_altitude_m, IDX_MACH: prior.half_width_mach}
+    column = {IDX_H: 0, IDX_MACH: 1}
+    bounds = config.domain.to_domain().bounds
+    grids, near = [], []
+    for var in (x, y):
+        col = var[0]
+        lo, hi = bounds[col]
+        grid = np.linspace(lo, hi, 300)
+        grids.append(grid)
+        if col in half:
+            near.append(np.abs(grid[None, :] - centre[:, column[col], None]) <= half[col])
+        else:
+            near.append(np.ones((samples, len(grid)), dtype=bool))
+    # mask[j, i]: some prior sample's box holds (x_i, y_j)
+    mask = ((near[1].T.astype(int) @ near[0].astype(int)) > 0).astype(float)
+    gx, gy = (g * var[2] for g, var in zip(grids, (x, y), strict=True))
+    ax.contourf(gx, gy, mask, levels=[0.5, 1.5], colors=[CORRIDOR_COLOR], alpha=0.22)
+    ax.plot([], [], color=CORRIDOR_COLOR, alpha=0.5, lw=8, label="prior corridor")
+
+
+def _domain_box(ax: Axes, config: StudyConfig, x: ZVar, y: ZVar) -> None:
+    """The exact model's domain bounds in the (x, y) plane, dashed, with some margin."""
+    bounds = config.domain.to_domain().bounds
+    (x0, x1), (y0, y1) = bounds[x[0]] * x[2], bounds[y[0]] * y[2]
+    ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], color="0.45", ls="--", lw=1.2,
+            label="domain bounds")  # fmt: skip
+    mx, my = 0.03 * (x1 - x0), 0.03 * (y1 - y0)
+    ax.set_xlim(x0 - mx, x1 + mx)
+    ax.set_ylim(y0 - my, y1 + my)
+
+
 def doe_figure(data: ReportData, index: int) -> Figure:
     """The DoE that iteration ``index`` was fitted on, in the altitude-Mach and
     alpha-Mach planes, with that iteration's trajectory, the points it selected,
@@ -114,7 +200,10 @@ def doe_figure(data: ReportData, index: int) -> Figure:
     it = data.record.iterations[index]
     layers = _doe_layers(data, it)
     fig, axes = plt.subplots(1, 2, figsize=(12, 5), layout="constrained")
+    config = parse_config(json.loads(data.record.config_json), "stored config")
     for ax, (x, y) in zip(axes, PLANES, strict=True):
+        _corridor(ax, config, x, y)
+        _domain_box(ax, config, x, y)
         if data.reference is not None:
             _path(ax, data.reference, x, y, label="reference", **REFERENCE_STYLE)
         _path(ax, it.trajectory, x, y, color="C1", ls="--", lw=1.8, label=_calls_label(data, index))

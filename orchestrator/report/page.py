@@ -8,7 +8,9 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
+from altraj.orchestrator.commands.output import stop_sentence
 from altraj.orchestrator.report.data import ReportData
 
 
@@ -63,7 +65,8 @@ def summary_rows(data: ReportData) -> list[tuple[str, str]]:
         ("iterations", str(len(its))),
         (
             "stop reason",
-            ": ".join(filter(None, [record.stop_reason or "running", record.stop_message])),
+            f"{record.stop_reason or '-'}: "
+            + stop_sentence(record.stop_reason, record.stop_message),
         ),
         ("final altitude error", _pct(data.errors[-1, 0])),
         ("final Mach error", _pct(data.errors[-1, 1])),
@@ -72,17 +75,70 @@ def summary_rows(data: ReportData) -> list[tuple[str, str]]:
         ("surrogate trajectory wall time", _seconds([it.trajectory_s for it in its])),
         ("exact evaluations wall time", f"{sum(r.wall_s for r in record.doe):.2f} s summed"),
         *_reference_rows(data, calls),
+        *_floor_rows(data),
+        *provenance_rows(record.provenance, record.config_json),
     ]
 
 
+def _floor_rows(data: ReportData) -> list[tuple[str, str]]:
+    if data.floor is None:
+        return [("metric floor", "unknown (reference not recomputable here)")]
+    alt, mach = data.floor
+    return [("metric floor", f"altitude {alt:.2g} %, Mach {mach:.2g} % (reference at rtol/2)")]
+
+
+def provenance_rows(provenance: dict[str, Any], config_json: str) -> list[tuple[str, str]]:
+    """What produced the study (orchestrator/provenance.py), as (label, value) rows."""
+    from altraj.orchestrator.provenance import config_hash
+
+    if not provenance:
+        return [("provenance", "not recorded (a store written before altraj recorded it)")]
+    versions = ", ".join(
+        f"{name} {provenance[key]}"
+        for name, key in (
+            ("Python", "python"),
+            ("numpy", "numpy"),
+            ("scipy", "scipy"),
+            ("h5py", "h5py"),
+            ("pydantic", "pydantic"),
+            ("eclipse-zenoh", "zenoh"),
+        )
+        if provenance.get(key)
+    )
+    adapters = provenance.get("adapters") or {}
+    rows = [
+        ("altraj", f"{provenance.get('altraj')} (git {provenance.get('git_commit') or 'none'})"),
+        ("dependencies", versions),
+        ("host", f"{provenance.get('host')} ({provenance.get('platform')})"),
+        ("config hash", f"{config_hash(config_json)} (recorded {provenance.get('config_hash')})"),
+        ("adapters", ", ".join(f"{k} {v}" for k, v in adapters.items()) or "not recorded"),
+    ]
+    if provenance.get("earlier"):
+        rows.append(("earlier runs", f"{len(provenance['earlier'])} with other code or config"))
+    return rows
+
+
+def config_toml(config_json: str) -> str:
+    """The study's config as TOML (every field, as stored)."""
+    from altraj.orchestrator.config_doc import toml_document
+
+    return toml_document(json.loads(config_json))
+
+
 def write_markdown(
-    path: Path, title: str, rows: list[tuple[str, str]], figures: list[FigureEntry]
+    path: Path,
+    title: str,
+    rows: list[tuple[str, str]],
+    figures: list[FigureEntry],
+    config: str = "",
 ) -> Path:
-    """``index.md``: the table, then each figure with its caption."""
+    """``index.md``: the table, then each figure with its caption, then the config."""
     lines = [f"# {title}", "", "| quantity | value |", "|---|---|"]
     lines += [f"| {label} | {value.replace('|', '/')} |" for label, value in rows]
     for fig in figures:
         lines += ["", f"![{Path(fig.filename).stem}]({fig.filename})", "", f"*{fig.caption}*"]
+    if config:
+        lines += ["", "## Study config", "", "```toml", config.rstrip(), "```"]
     path.write_text("\n".join(lines) + "\n")
     return path
 
@@ -93,11 +149,16 @@ _STYLE = (
     "td,th{border:1px solid #bbb;padding:.3em .7em;text-align:left}"
     "th{background:#eee}img{max-width:100%;border:1px solid #ddd}"
     "figure{margin:0 0 2em 0}figcaption{color:#555;font-style:italic}"
+    "pre{background:#f6f6f6;border:1px solid #ddd;padding:1em;overflow-x:auto}"
 )
 
 
 def write_html(
-    path: Path, title: str, rows: list[tuple[str, str]], figures: list[FigureEntry]
+    path: Path,
+    title: str,
+    rows: list[tuple[str, str]],
+    figures: list[FigureEntry],
+    config: str = "",
 ) -> Path:
     """``index.html``: the same page, plain HTML with inline CSS, figures by relative link."""
     esc = html.escape
@@ -110,6 +171,8 @@ def write_html(
     path.write_text(
         f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
         f"<title>{esc(title)}</title><style>{_STYLE}</style></head>\n<body>\n"
-        f"<h1>{esc(title)}</h1>\n<table>\n{table}\n</table>\n{body}\n</body></html>\n"
+        f"<h1>{esc(title)}</h1>\n<table>\n{table}\n</table>\n{body}\n"
+        + (f"<h2>Study config</h2>\n<pre>{esc(config)}</pre>\n" if config else "")
+        + "</body></html>\n"
     )
     return path

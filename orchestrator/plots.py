@@ -142,7 +142,9 @@ def time_history_figure(
                 ax.plot(t, r * scale, color=curve.color, lw=1.4)
                 last = float(np.max(np.abs(r * scale))) if len(r) else last
             ax.axhline(0.0, **REFERENCE_STYLE)
-            ax.set_yscale("symlog", linthresh=max(last, 1e-12), linscale=2.0)
+            # the linear range: the last curve's largest residual, up to a power of ten
+            linthresh = 10.0 ** np.ceil(np.log10(max(last, 1e-12)))
+            ax.set_yscale("symlog", linthresh=linthresh, linscale=1.5)
             ax.set_ylabel(f"surrogate - reference\n{label}")
             ax.grid(alpha=0.3)
     for ax in axes[-1]:
@@ -177,5 +179,7 @@ def plot_reference(traj: TrajectoryArrays, path: str | Path) -> None:
 def plot_study(
     reference: TrajectoryArrays | None, surrogate: TrajectoryArrays, path: str | Path, title: str
 ) -> None:
-    """Surrogate trajectory against the reference: altitude, Mach, alpha over time."""
-    save_figure(time_history_figure(reference, [Curve(surrogate, "surrogate", "C1")], title), path)
+    """Surrogate trajectory against the reference: altitude, Mach, alpha over time, and
+    (with a reference) the surrogate minus the reference below."""
+    curves = [Curve(surrogate, "surrogate", PALETTE[1])]
+    save_figure(time_history_figure(reference, curves, title, residuals=True), path)

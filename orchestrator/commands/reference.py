@@ -38,6 +38,7 @@ def run(args: argparse.Namespace) -> int:
         from altraj.orchestrator.plots import plot_reference
 
         plot_reference(traj, args.plot)
+    summary["out"], summary["plot"] = args.out, args.plot
     if args.json:
         print_json(summary)
     else:
@@ -51,4 +52,7 @@ def run(args: argparse.Namespace) -> int:
             f"gamma = {f['gamma_deg']:.2f} deg, m = {f['mass_kg']:.1f} kg",
             file=sys.stdout,
         )
+        for label, path in (("trajectory", args.out), ("plot", args.plot)):
+            if path:
+                print(f"  {label}: {path}")
     return 0

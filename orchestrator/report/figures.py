@@ -103,9 +103,10 @@ def error_calls_figure(data: ReportData) -> Figure:
         )
     ax.set_xscale("log")
     ax.set_yscale("log")
-    plain = plt.FuncFormatter(lambda v, _: f"{v:g}")
-    ax.xaxis.set_major_formatter(plain)
-    ax.xaxis.set_minor_formatter(plain)
+    ax.xaxis.set_major_formatter(plt.FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.xaxis.set_minor_formatter(  # 20, 30, 50, 200, ...: enough to read, not crowded
+        plt.FuncFormatter(lambda v, _: f"{v:g}" if f"{v:e}"[0] in "235" else "")
+    )
     ax.tick_params(axis="x", which="minor", labelsize="small")
     ax.set_xlabel("exact calls (initial DoE included)")
     ax.set_ylabel("mean relative error vs reference [%]")

@@ -82,3 +82,13 @@ def test_defaults_file_gives_the_same_study_as_no_config(tmp_path):
         summary.pop("wall_s")
         results.append(summary)
     assert results[0] == results[1] and results[0]["exact_calls"] == 30
+
+
+def test_version(capsys):
+    import altraj
+
+    try:
+        main(["--version"])
+    except SystemExit as exc:
+        assert exc.code == 0
+    assert capsys.readouterr().out.strip() == f"altraj {altraj.__version__}"

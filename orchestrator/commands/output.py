@@ -131,17 +131,26 @@ def print_summary(summary: StudySummary, out: str | None) -> None:
     err = summary.error_vs_reference or {}
     where = f"\n  store: {out}" if out else ""
     wall = command_wall_s()
+    floor = summary.metric_floor or {}
     errors = (
         f"\n  error vs reference: altitude {sig(err.get('alt_mean_pct'), 3)} %, "
-        f"Mach {sig(err.get('mach_mean_pct'), 3)} % (mean relative, direct RK45)"
+        f"Mach {sig(err.get('mach_mean_pct'), 3)} % (metric floor "
+        f"{sig(floor.get('error_pct'), 2)} %)"
         if err
         else "\n  error vs reference: - (no reference)"
     )
+    reached = summary.calls_to_accuracy or {}
+    below = ", ".join(
+        f"{level} %: {'not reached' if calls is None else f'{calls} calls'}"
+        + (" (below the floor)" if floor and float(level) < floor["error_pct"] else "")
+        for level, calls in reached.items()
+    )
+    accuracy = f"\n  calls to accuracy: {below}" if below else ""
     stop = stop_sentence(summary.stop_reason, summary.stop_message)
     print(
         f"study ({summary.strategy}, seed {summary.seed}): {summary.exact_calls} exact calls "
         f"({summary.failed_calls} failed), {summary.iterations} iterations, {wall:.1f} s "
-        f"(study loop {summary.wall_s:.1f} s)\n  {stop}{errors}{where}"
+        f"(study loop {summary.wall_s:.1f} s)\n  {stop}{errors}{accuracy}{where}"
     )
 
 

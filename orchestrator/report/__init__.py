@@ -47,8 +47,9 @@ CAPTIONS: dict[str, str] = {
     "the reference (symmetric-log scale).",
     "error_calls.png": "Mean relative error of altitude and Mach against the reference at "
     "each iteration, against the exact calls spent (log-log); the dashed line is the direct "
-    "reference's exact calls, the dotted lines the floor of the metric (the reference "
-    "integrated again with rtol and atol halved).",
+    "reference's exact calls, the dotted lines the floor of the metric (the direct run at "
+    "the study's tolerances against the tight reference: an exact surrogate would still be "
+    "that far off).",
     "doe_first.png": "Initial DoE in the altitude-Mach and alpha-Mach planes, the first "
     "surrogate trajectory and the points it selected, the prior corridor (shaded) and the "
     "domain bounds (dashed) (paper Fig. 9).",

@@ -90,7 +90,7 @@ def error_calls_figure(data: ReportData) -> Figure:
                 color=PALETTE[j],
                 ls=":",
                 lw=1.5,
-                label=f"metric floor, {name}: {data.floor[j]:.2g} % (reference at rtol/2)",
+                label=f"metric floor, {name}: {data.floor[j]:.2g} %",
             )
     ref_calls = None if data.reference is None else data.reference.attrs.get("exact_calls")
     if ref_calls:

@@ -82,9 +82,15 @@ def summary_rows(data: ReportData) -> list[tuple[str, str]]:
 
 def _floor_rows(data: ReportData) -> list[tuple[str, str]]:
     if data.floor is None:
-        return [("metric floor", "unknown (reference not recomputable here)")]
+        return [("metric floor", "unknown (the reference holds none)")]
     alt, mach = data.floor
-    return [("metric floor", f"altitude {alt:.2g} %, Mach {mach:.2g} % (reference at rtol/2)")]
+    return [
+        (
+            "metric floor",
+            f"altitude {alt:.2g} %, Mach {mach:.2g} % (the production-tolerance direct run "
+            "against the tight reference)",
+        )
+    ]
 
 
 def provenance_rows(provenance: dict[str, Any], config_json: str) -> list[tuple[str, str]]:

@@ -145,6 +145,7 @@ def time_history_figure(
             # the linear range: the last curve's largest residual, up to a power of ten
             linthresh = 10.0 ** np.ceil(np.log10(max(last, 1e-12)))
             ax.set_yscale("symlog", linthresh=linthresh, linscale=1.5)
+            ax.yaxis.set_major_formatter(plt.FuncFormatter(lambda v, _: f"{v:.3g}"))
             ax.set_ylabel(f"surrogate - reference\n{label}")
             ax.grid(alpha=0.3)
     for ax in axes[-1]:

@@ -374,8 +374,9 @@ def test_error_calls_figure_marks_the_reference_and_the_floor(data: ReportData) 
     np.testing.assert_array_equal(ax.lines[0].get_xdata(), calls)
     np.testing.assert_allclose(ax.lines[0].get_ydata(), data.errors[:, 0])
     labels = [line.get_label() for line in ax.lines]
-    ref_calls = data.reference.attrs["exact_calls"]
-    assert f"direct reference: {ref_calls} calls" in labels
+    attrs = data.reference.attrs
+    direct = attrs.get("production_exact_calls") or attrs["exact_calls"]
+    assert f"direct integration: {direct} calls" in labels
     assert any(label.startswith("metric floor, altitude") for label in labels)
     _close(fig)
 

@@ -46,10 +46,10 @@ CAPTIONS: dict[str, str] = {
     "trajectory band when the study stores one (paper Figs 8, 11); below, each of them minus "
     "the reference (symmetric-log scale).",
     "error_calls.png": "Mean relative error of altitude and Mach against the reference at "
-    "each iteration, against the exact calls spent (log-log); the dashed line is the direct "
-    "reference's exact calls, the dotted lines the floor of the metric (the direct run at "
-    "the study's tolerances against the tight reference: an exact surrogate would still be "
-    "that far off).",
+    "each iteration, against the exact calls spent (log-log); the dashed line is the exact "
+    "calls of the direct integration at the study's tolerances, the dotted lines the floor "
+    "of the metric (that direct run against the tight reference: an exact surrogate would "
+    "still be that far off).",
     "doe_first.png": "Initial DoE in the altitude-Mach and alpha-Mach planes, the first "
     "surrogate trajectory and the points it selected, the prior corridor (shaded) and the "
     "domain bounds (dashed) (paper Fig. 9).",

@@ -92,14 +92,13 @@ def error_calls_figure(data: ReportData) -> Figure:
                 lw=1.5,
                 label=f"metric floor, {name}: {data.floor[j]:.2g} %",
             )
-    ref_calls = None if data.reference is None else data.reference.attrs.get("exact_calls")
-    if ref_calls:
+    attrs = {} if data.reference is None else data.reference.attrs
+    # the fair baseline: the direct integration at the study's own tolerances (the tight
+    # reference the errors are measured against costs more; orchestrator/reference.py)
+    direct = attrs.get("production_exact_calls") or attrs.get("exact_calls")
+    if direct:
         ax.axvline(
-            float(ref_calls),
-            color="k",
-            ls="--",
-            lw=1.5,
-            label=f"direct reference: {ref_calls} calls",
+            float(direct), color="k", ls="--", lw=1.5, label=f"direct integration: {direct} calls"
         )
     ax.set_xscale("log")
     ax.set_yscale("log")

@@ -30,7 +30,7 @@ def test_altraj_run_completes_and_reports_error_vs_reference(faults: FaultCluste
     assert summary["stop_reason"] in ("stagnation", "budget")
     assert 20 < summary["exact_calls"] <= 36 and summary["failed_calls"] == 0
     errors = summary["error_vs_reference"]
-    assert set(errors) == {"alt_mean_pct", "mach_mean_pct"}
+    assert {"alt_mean_pct", "mach_mean_pct"} <= set(errors)  # and error_pct (issue 11)
     assert all(math.isfinite(v) and 0 <= v < 1.0 for v in errors.values()), errors
     with h5py.File(out, "r") as f:
         assert f.attrs["format"] == "altraj-study-1"

@@ -52,6 +52,7 @@ from altraj.common.messages import (
     NoJob,
     Progress,
     Result,
+    Status,
     decode,
     decode_job_reply,
 )
@@ -70,6 +71,7 @@ WORKER_LEASE_MS = 2000  # Zenoh link lease: a frozen worker is noticed in about 
 PULL_TIMEOUT_S = 10.0  # far above the orchestrator's hold time
 RESULT_TIMEOUT_S = 10.0
 BACKOFF_MIN_S, BACKOFF_MAX_S = 0.05, 2.0
+STATUS_RETRY_S = 0.5  # while the orchestrator's study is not up yet
 
 
 class AdapterLoadError(UserError):
@@ -171,7 +173,11 @@ class Worker:
         self.finished_reason = ""  # set when the study's "finished" event arrives
 
     def run(self) -> int:
-        """Serve jobs until stopped (or, with drain, until no job is given); returns 0."""
+        """Serve jobs until stopped (or, with drain, until no job is given); returns 0.
+        Raises :class:`~altraj.common.vehicle.VehicleMismatch` (one line) if the adapter
+        models another vehicle than the study's."""
+        if not self._bind_vehicle():
+            return 0
         token = self.session.liveliness().declare_token(self.keys.worker(self.worker_id))
         finished = self._watch_for_the_end()
         self._say(
@@ -241,6 +247,36 @@ class Worker:
                 self.stop.set()
 
         return self.session.declare_subscriber(self.keys.progress, on_progress)
+
+    def _bind_vehicle(self) -> bool:
+        """Give an adapter with a ``use_vehicle`` hook the study's vehicle, read from the
+        study status (docs/protocol.md, "The study's vehicle"), before the first job;
+        False if stopped while waiting for the study to be up."""
+        use_vehicle = getattr(self.adapter, "use_vehicle", None)
+        if use_vehicle is None:
+            return True
+        while not self.stop.is_set():
+            status = self._status()
+            if status is not None and "error" not in status.study_status:
+                vehicle = status.study_status.get("vehicle")
+                if isinstance(vehicle, dict):
+                    use_vehicle(vehicle)
+                else:
+                    log.warning("the study publishes no vehicle: the adapter keeps its own")
+                return True
+            self.stop.wait(STATUS_RETRY_S)
+        return False
+
+    def _status(self) -> Status | None:
+        """The study's status, or None if no orchestrator answered."""
+        for reply in self.session.get(self.keys.status, timeout=PULL_TIMEOUT_S):
+            if reply.ok is None:
+                continue
+            try:
+                return decode(Status, reply.ok.payload.to_bytes())
+            except MessageError as exc:
+                log.error("unreadable status: %s", exc.reason)
+        return None
 
     def _pull(self) -> Job | NoJob | None:
         """One pull; None when no orchestrator answered (not up, or timed out)."""

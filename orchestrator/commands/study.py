@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
-import sys
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -16,6 +14,11 @@ from altraj.orchestrator.commands.common_args import (
     add_config_argument,
     config_from_args,
     print_json,
+)
+from altraj.orchestrator.commands.output import (
+    ProgressPrinter,
+    announced_reference,
+    print_summary,
 )
 from altraj.orchestrator.config import StudyConfig, parse_config
 from altraj.orchestrator.study import StudySummary
@@ -110,30 +113,12 @@ def cache_dir(out: str | None) -> Path:
     return Path(base) / "altraj"
 
 
-def progress_printer(event: dict[str, Any]) -> None:
-    """One line per iteration on stderr: iteration, calls, max std, trajectory change."""
-    if event["event"] != "iteration":
-        return
-    change = event["change"]
-    change_s = "-" if change is None or math.isinf(change) else f"{change:.2e}"
-    std = " ".join(f"{s:.2e}" for s in event["max_std"])
-    err = ""
-    if "alt_mean_pct" in event:
-        err = f"  err h {event['alt_mean_pct']:.2e}% M {event['mach_mean_pct']:.2e}%"
-    filled = min(20, round(20 * event["calls"] / max(event["budget"], 1)))
-    bar = "#" * filled + "." * (20 - filled)
-    print(
-        f"iter {event['iteration']:3d}  [{bar}] {event['calls']:4d}/{event['budget']} calls  "
-        f"max std [{std}]  "
-        f"change {change_s}  t_end {event['t_end_s']:.1f} s{err}",
-        file=sys.stderr,
-        flush=True,
-    )
+progress_printer = ProgressPrinter()  # the progress table on stderr (commands/output.py)
 
 
 def run(args: argparse.Namespace) -> int:
     from altraj.orchestrator.evaluator import LocalEvaluator
-    from altraj.orchestrator.reference import cached_reference, exact_model, load_reference
+    from altraj.orchestrator.reference import exact_model, load_reference
     from altraj.orchestrator.store import StudyStore
     from altraj.orchestrator.study import Study, new_record
 
@@ -152,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
     reference = (
         load_reference(args.reference)
         if args.reference
-        else cached_reference(config, cache_dir(args.out))
+        else announced_reference(config, cache_dir(args.out), args.quiet)
     )
     study = Study(
         config,
@@ -180,29 +165,3 @@ def summary_dict(summary: StudySummary) -> dict[str, Any]:
     0.001 % of the larger of the altitude and Mach mean errors; null where not reached)
     and the metric's floor (``metric_floor``); docs/benchmarks.md, "Accuracy"."""
     return asdict(summary)
-
-
-def _pct(value: float | None) -> str:
-    return "-" if value is None else f"{value:.2g} %"
-
-
-def print_summary(summary: StudySummary, out: str | None) -> None:
-    """A short human summary on stdout."""
-    err = summary.error_vs_reference or {}
-    floor = summary.metric_floor or {}
-    where = f"; store {out}" if out else ""
-    reached = summary.calls_to_accuracy or {}
-    below = ", ".join(
-        f"{level} %: {'not reached' if calls is None else f'{calls} calls'}"
-        + (" (below the floor)" if floor and float(level) < floor["error_pct"] else "")
-        for level, calls in reached.items()
-    )
-    print(
-        f"study ({summary.strategy}, seed {summary.seed}): {summary.exact_calls} exact calls "
-        f"({summary.failed_calls} failed), {summary.iterations} iterations, "
-        f"{summary.wall_s:.1f} s{where}\n  stopped by {summary.stop_reason}: "
-        f"{summary.stop_message}\n  error vs reference: altitude "
-        f"{err.get('alt_mean_pct', float('nan')):.2g} %, Mach "
-        f"{err.get('mach_mean_pct', float('nan')):.2g} % (metric floor "
-        f"{_pct(floor.get('error_pct'))})" + (f"\n  calls to accuracy: {below}" if below else "")
-    )

@@ -152,6 +152,20 @@ class SurrogateConfig(_Section):
     noise_bounds: tuple[float, float] = (1e-10, 1e-2)
     length_scale_bounds: tuple[float, float] = (1e-2, 1e2)
     warm_start: bool = True
+    update_policy: Literal["always", "every_k", "gradient"] = Field(
+        "always",
+        description="when new points re-optimise the hyperparameters (docs/surrogate.md): "
+        "always (the paper), every_k updates, or when the likelihood gradient says so; "
+        "between re-optimisations the Cholesky factors grow in O(n^2 k)",
+    )
+    reoptimise_every: int = Field(
+        5, ge=1, description="every_k: re-optimise on every k-th update; gradient: at the latest"
+    )
+    gradient_tolerance: float = Field(
+        0.02,
+        gt=0,
+        description="gradient: re-optimise when max |dLML/dtheta| / n exceeds this [nats/point]",
+    )
 
 
 class InfillConfig(_Section):

@@ -45,6 +45,7 @@ from altraj.orchestrator.core.infill import DEDUP_TOL, select_batch, select_gp, 
 from altraj.orchestrator.core.metrics import mean_relative_error_pct, resample_held
 from altraj.orchestrator.core.stopping import StagnationMonitor, StopDecision
 from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
+from altraj.orchestrator.core.update_policies import SurrogateUpdater, policy_from_config
 from altraj.orchestrator.evaluator import EvaluationResult, Evaluator
 from altraj.orchestrator.store import (
     DoeRow,
@@ -128,13 +129,8 @@ class Study:
             self.record.reference = reference
         self.on_progress = on_progress or (lambda event: None)
         self.domain = config.domain.to_domain()
-        self.bank = GPBank(self.domain, config.surrogate, seed=config.infill.seed)
-        state = self.record.extra.get("stagnation")
-        self.monitor = (
-            StagnationMonitor.from_state(state)
-            if state
-            else StagnationMonitor.from_config(config.stop)
-        )
+        self._update_policy = policy_from_config(config.surrogate)
+        self._restore_loop_state(self.record.extra)  # sets monitor, updater, bank
         self.grid = np.linspace(0.0, config.integrator.t_final_s, GRID_POINTS)
         self.band: BandResult | None = None  # the last iteration's band on self.grid
         self._start = time.perf_counter()
@@ -186,6 +182,40 @@ class Study:
             "max_std": None if last is None else last.max_std.tolist(),
             "stop_reason": self.record.stop_reason or None,
         }
+
+    # -- resume -------------------------------------------------------------------------
+    def _loop_state(self) -> dict[str, Any]:
+        """What the next iteration starts from besides the DoE (JSON-able): the stop
+        rule's memory and the surrogate's hyperparameters and counters."""
+        return {"stagnation": self.monitor.state_dict(), "surrogate": self.updater.state_dict()}
+
+    def _restore_loop_state(self, state: dict[str, Any]) -> None:
+        """Set the monitor and the GP bank from a :meth:`_loop_state` (a fresh study when
+        empty), so that a resumed study makes the same decisions as one never stopped."""
+        stagnation = state.get("stagnation")
+        self.monitor = (
+            StagnationMonitor.from_state(stagnation)
+            if stagnation
+            else StagnationMonitor.from_config(self.config.stop)
+        )
+        self.updater = SurrogateUpdater(
+            GPBank(self.domain, self.config.surrogate, seed=self.config.infill.seed),
+            self._update_policy,
+            self.config.surrogate.warm_start,
+        )
+        self.bank = self.updater.bank
+        if state.get("surrogate"):
+            self.updater.load_state(state["surrogate"], *self.record.ok_arrays())
+
+    def _reopen_last_iteration(self) -> None:
+        """A study reopened after a stop on request or on its budget redoes its last
+        iteration when that one selected nothing (it was the stop): from the state it
+        started from, so the design continues as if the study had never stopped."""
+        before = self.record.extra.get("before_iteration")
+        if before and self.record.iterations and not self.record.iterations[-1].selected_job_ids:
+            self.record.iterations.pop()
+            self._last = self.record.iterations[-1] if self.record.iterations else None
+            self._restore_loop_state(before)
 
     # -- bookkeeping --------------------------------------------------------------------
     @property
@@ -296,8 +326,9 @@ class Study:
 
     def _fit_and_fly(self) -> IterationRecord:
         Z, Y = self.record.ok_arrays()
+        self.record.extra["before_iteration"] = self._loop_state()
         t0 = time.perf_counter()
-        self.bank.fit(Z, Y, warm_start=self.config.surrogate.warm_start)
+        self.updater.refresh(Z, Y)
         t1 = time.perf_counter()
         traj = self._with_finite_inputs(integrate_trajectory(self.config, self.bank))
         variance = self.bank.predict_variance(traj.z)
@@ -306,7 +337,8 @@ class Study:
         self._fly_band(traj, arrays)
         grid_values = resample_held(self.grid, traj.t, traj.z[:, [IDX_H, IDX_MACH]])
         change = self.monitor.update(grid_values)
-        self.record.extra["stagnation"] = self.monitor.state_dict()
+        arrays.attrs["reoptimised"] = self.updater.last_reoptimised
+        self.record.extra.update(self._loop_state())
         it = IterationRecord(
             index=len(self.record.iterations),
             trajectory=arrays,
@@ -406,6 +438,7 @@ class Study:
             self.record.stop_reason == "stopped" or self.calls < self.config.stop.budget
         ):
             self.record.stop_reason = self.record.stop_message = ""
+            self._reopen_last_iteration()
         if self.record.stop_reason:
             return self.summary()
         self.record.config_json = self.config.model_dump_json()

@@ -380,3 +380,78 @@ def test_duplicated_points_with_tiny_noise_still_fit() -> None:
     bank.condition(z, y, theta)
     assert np.all(np.isfinite(bank.predict_mean(z)))
     assert np.all(np.isfinite(bank.fit(z, y)[0].theta))
+
+
+# --------------------------------------------------------------------------- incremental update
+
+
+@pytest.mark.parametrize("kernel", KERNEL_NAMES)
+@pytest.mark.parametrize("k", [1, 4, 17])
+def test_update_matches_full_factorisation_and_sklearn(kernel: str, k: int) -> None:
+    """Growing the factor by k points equals conditioning from scratch and scikit-learn."""
+    z, y = training_set(50 + k, seed=3)
+    theta = fixed_theta(3)
+    grown = GPBank(DOMAIN, SurrogateConfig(kernel=kernel))
+    grown.condition(z[:50], y[:50], theta)
+    grown.update(z, y)
+    full = GPBank(DOMAIN, SurrogateConfig(kernel=kernel))
+    full.condition(z, y, theta)
+    for a, b in zip(grown._state().factors, full._state().factors, strict=True):
+        np.testing.assert_allclose(a.chol, b.chol, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(a.alpha, b.alpha, rtol=1e-8, atol=1e-10)
+        assert a.log_marginal_likelihood == pytest.approx(b.log_marginal_likelihood, rel=1e-10)
+    zq = DOMAIN.from_unit(np.random.default_rng(4).uniform(size=(30, N_Z)))
+    mean, var = grown.predict_mean(zq), grown.predict_variance(zq)
+    for j in range(N_Y):
+        gp = sklearn_gp(kernel, theta[j], DOMAIN.to_unit(z), y[:, j])
+        sk_mean, sk_std = gp.predict(DOMAIN.to_unit(zq), return_std=True)
+        sk_var = sk_std**2 - np.exp(theta[j, N_Z + 1]) * y[:, j].std() ** 2
+        np.testing.assert_allclose(mean[:, j], sk_mean, rtol=1e-7, err_msg=Y_NAMES[j])
+        np.testing.assert_allclose(var[:, j], sk_var, rtol=1e-6, atol=1e-12, err_msg=Y_NAMES[j])
+
+
+def test_update_that_is_not_an_extension_conditions_from_scratch() -> None:
+    z, y = training_set(40, seed=5)
+    bank = GPBank(DOMAIN)
+    bank.condition(z[:30], y[:30], fixed_theta(5))
+    bank.update(z[::-1], y[::-1])  # same points, another order: not a grown prefix
+    full = GPBank(DOMAIN)
+    full.condition(z[::-1], y[::-1], fixed_theta(5))
+    zq = DOMAIN.from_unit(np.random.default_rng(6).uniform(size=(10, N_Z)))
+    np.testing.assert_allclose(bank.predict_mean(zq), full.predict_mean(zq), rtol=1e-10)
+    assert bank.n_train == 40
+
+
+@pytest.mark.parametrize("kernel", KERNEL_NAMES)
+def test_projected_gradient_matches_the_likelihood_gradient(kernel: str) -> None:
+    """The gradient from the existing factor is that of :func:`log_marginal_likelihood`
+    (itself checked against scikit-learn above), and ~0 right after a fit (interior)."""
+    z, y = training_set(35, seed=7)
+    theta = fixed_theta(7)
+    bank = GPBank(DOMAIN, SurrogateConfig(kernel=kernel))
+    bank.condition(z, y, theta)
+    sq_diff = squared_differences(DOMAIN.to_unit(z))
+    grad = bank.projected_gradient()
+    for j in range(N_Y):
+        _, expected = log_marginal_likelihood(
+            theta[j], sq_diff, standardised(y[:, j]), KERNELS[kernel]
+        )
+        np.testing.assert_allclose(grad[j], expected, rtol=1e-7, atol=1e-8)
+    bank.fit(z, y, warm_start=False)
+    interior = (bank.theta > bank.bounds[:, 0] + 1e-3) & (bank.theta < bank.bounds[:, 1] - 1e-3)
+    fitted = bank.projected_gradient()
+    assert np.abs(fitted[interior]).max() < 1e-2 * np.abs(grad).max()
+
+
+def test_restore_sets_the_fit_counter_and_hyperparameters() -> None:
+    z, y = training_set(30, seed=8)
+    bank = GPBank(DOMAIN, seed=2)
+    bank.fit(z, y)
+    bank.fit(z, y)
+    again = GPBank(DOMAIN, seed=2)
+    again.restore(z, y, bank.theta, bank.fit_count)
+    np.testing.assert_array_equal(again.theta, bank.theta)
+    z2, y2 = training_set(34, seed=9)
+    np.testing.assert_array_equal(
+        [s.theta for s in again.fit(z2, y2)], [s.theta for s in bank.fit(z2, y2)]
+    )

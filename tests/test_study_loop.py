@@ -225,3 +225,38 @@ def test_reading_jobs_in_flight_while_another_thread_records_results(tmp_path):
         assert study._known_inputs().shape[1] == N_Z  # no "dict changed size" error
     thread.join()
     store.close()
+
+
+@pytest.mark.parametrize("policy", ["always", "gradient"])
+def test_a_resumed_study_makes_the_same_design_as_one_never_stopped(tmp_path, policy):
+    """Budget B then resumed to 60 vs straight to 60 (sync): the same rows in the same
+    order. B is an iteration boundary of the straight run (a budget that cuts an
+    iteration's points short evaluates fewer points, so the designs must differ there)."""
+
+    def cfg(budget):
+        return config(
+            stop={"rule": "budget", "budget": budget}, surrogate={"update_policy": policy}
+        )
+
+    straight = Study(cfg(60), LocalEvaluator(evaluate_point))
+    straight.run()
+    boundaries = [it.n_calls for it in straight.record.iterations]
+    stop_at = min(boundaries, key=lambda n: abs(n - 30))
+    assert 20 < stop_at < 60
+
+    path = tmp_path / "s.h5"
+    store = StudyStore.create(path, new_record(cfg(stop_at)))
+    assert Study(cfg(stop_at), LocalEvaluator(evaluate_point), store=store).run().exact_calls == (
+        stop_at
+    )
+    store.close()
+    resumed = StudyStore.resume(path)
+    Study(cfg(60), LocalEvaluator(evaluate_point), store=resumed).run()
+    resumed.close()
+    after = load_study(path)
+
+    assert [r.job_id for r in after.doe] == [r.job_id for r in straight.record.doe]
+    np.testing.assert_allclose(
+        [r.z for r in after.doe], [r.z for r in straight.record.doe], rtol=1e-9, atol=1e-12
+    )
+    assert len(after.iterations) == len(straight.record.iterations)

@@ -43,7 +43,6 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import solve_triangular
 from scipy.linalg.lapack import dpotrf, dpotri, dpotrs
-from scipy.optimize import minimize
 from scipy.spatial.distance import cdist
 from threadpoolctl import ThreadpoolController
 
@@ -127,6 +126,19 @@ class _Factor:
     log_marginal_likelihood: float
 
 
+def _factor(K: Array, noise: float, y: Array) -> _Factor:
+    """Factorise K + noise I (K (n, n) overwritten) and solve for standardised y (n,)."""
+    L, jitter = _cholesky(_add_to_diagonal(K, noise))
+    alpha, _ = dpotrs(L, y, lower=1)
+    return _Factor(L, alpha, jitter, _lml(L, alpha, y))
+
+
+def _lml(chol: Array, alpha: Array, y: Array) -> float:
+    """R&W eq. 2.30 from the factor and weights: -y.alpha/2 - sum log diag L - n log(2 pi)/2."""
+    n = y.shape[0]
+    return -0.5 * float(y @ alpha) - float(np.log(np.diag(chol)).sum()) - 0.5 * n * _LOG_2PI
+
+
 def _factorise(
     theta: Array, sq_diff: Array, y: Array, kernel: StationaryKernel
 ) -> tuple[_Factor, Array, Array]:
@@ -139,10 +151,63 @@ def _factorise(
     signal, noise = np.exp(theta[IDX_LOG_SIGNAL]), np.exp(theta[IDX_LOG_NOISE])
     s = (kernel.distance_factor * np.exp(-2.0 * theta[:N_Z])) @ sq_diff
     f, w = kernel.profile_and_weight(s)
-    L, jitter = _cholesky(_add_to_diagonal((signal * f).reshape(n, n), noise))
-    alpha, _ = dpotrs(L, y, lower=1)
-    lml = -0.5 * float(y @ alpha) - float(np.log(np.diag(L)).sum()) - 0.5 * n * _LOG_2PI
-    return _Factor(L, alpha, jitter, lml), f, w
+    return _factor((signal * f).reshape(n, n), noise, y), f, w
+
+
+def _extend_factor(
+    factor: _Factor, K_cross: Array, K_new: Array, noise: float, y: Array
+) -> _Factor:
+    """The factor of the training set grown by k points, hyperparameters fixed: O(n^2 k).
+
+    Block Cholesky (Golub & Van Loan, Matrix Computations, 4th ed., Sec. 4.2.9): with
+    L L^T = K_11 + s I (s = noise + the factor's jitter), the grown matrix
+    [[K_11, K_12], [K_21, K_22]] + s I has the factor [[L, 0], [B, C]] where
+    B = K_21 L^-T and C C^T = K_22 + s I - B B^T. ``K_cross`` is K_12 (n, k), ``K_new``
+    K_22 (k, k, overwritten), y (n + k,) the standardised outputs of all points.
+    Raises LinAlgError when the Schur complement is not positive definite (the caller
+    factorises from scratch, where jitter may help).
+    """
+    L = factor.chol
+    n, k = L.shape[0], K_new.shape[0]
+    B = solve_triangular(L, K_cross, lower=True, check_finite=False).T
+    S = _add_to_diagonal(K_new - B @ B.T, noise + factor.jitter)
+    C, info = dpotrf(S, lower=1, clean=1)
+    if info != 0:
+        raise np.linalg.LinAlgError("the grown covariance matrix is not positive definite")
+    chol = np.zeros((n + k, n + k))
+    chol[:n, :n] = L
+    chol[n:, :n] = B
+    chol[n:, n:] = C
+    alpha, _ = dpotrs(chol, y, lower=1)
+    return _Factor(chol, alpha, factor.jitter, _lml(chol, alpha, y))
+
+
+def _gram(a: Array, b: Array, scale: Array, signal: float, kernel: StationaryKernel) -> Array:
+    """s2 f(s) between unit-cube rows a (m, 6) and b (k, 6); scale (6,) = sqrt(c) / l."""
+    return signal * kernel.profile(cdist(a * scale, b * scale, "sqeuclidean"))
+
+
+def _gradient_at_factor(theta: Array, x: Array, factor: _Factor, kernel: StationaryKernel) -> Array:
+    """dL/dtheta (N_THETA,) of R&W eq. 5.9 from an existing factor (no refactorisation).
+
+    As :func:`log_marginal_likelihood` but without the (6, n * n) squared differences:
+    sum_ab M_ab (x_ad - x_bd)^2 = 2 (sum_a x_ad^2 (M 1)_a - x_d^T M x_d) for symmetric M,
+    so the length-scale terms cost one (n, n) x (n, 6) product.
+    """
+    signal, noise = np.exp(theta[IDX_LOG_SIGNAL]), np.exp(theta[IDX_LOG_NOISE])
+    scale = np.sqrt(kernel.distance_factor) * np.exp(-theta[:N_Z])
+    f, w = kernel.profile_and_weight(cdist(x * scale, x * scale, "sqeuclidean"))
+    k_inv, _ = dpotri(factor.chol, lower=1)
+    k_inv += np.tril(k_inv, -1).T
+    W = np.outer(factor.alpha, factor.alpha)
+    W -= k_inv
+    grad = np.empty(N_THETA)
+    M = W * w
+    pair_sums = 2.0 * (M.sum(axis=1) @ (x * x) - np.einsum("ad,ad->d", x, M @ x))
+    grad[:N_Z] = 0.5 * signal * kernel.distance_factor * np.exp(-2.0 * theta[:N_Z]) * pair_sums
+    grad[IDX_LOG_SIGNAL] = 0.5 * signal * float(np.einsum("ab,ab->", W, f))
+    grad[IDX_LOG_NOISE] = 0.5 * noise * float(np.trace(W))
+    return grad
 
 
 def log_marginal_likelihood(
@@ -222,6 +287,8 @@ def _maximise_lml(
 
     A start where K is singular even with jitter scores -inf (as in scikit-learn).
     """
+    from scipy.optimize import minimize  # 0.5 s to import; only a re-optimisation needs it
+
     evaluations = 0
 
     def objective(theta: Array) -> tuple[float, Array]:
@@ -255,14 +322,13 @@ def _blas_threads() -> ThreadpoolController:
 class _TrainingSet:
     """A validated training set: z (n, 6) original and x (n, 6) unit-cube inputs,
     y_standard (n, 4) standardised outputs with their y_mean, y_std (4,) [original
-    units], and sq_diff (6, n * n) from :func:`squared_differences` of x."""
+    units]."""
 
     z: Array
     x: Array
     y_standard: Array
     y_mean: Array
     y_std: Array
-    sq_diff: Array
 
 
 def _training_set(z: Array, y: Array, domain: Domain) -> _TrainingSet:
@@ -290,7 +356,7 @@ def _training_set(z: Array, y: Array, domain: Domain) -> _TrainingSet:
     y_mean, std = y.mean(axis=0), y.std(axis=0)
     y_std = np.where(std < 10.0 * np.finfo(float).eps, 1.0, std)
     x = domain.to_unit(z)
-    return _TrainingSet(z, x, (y - y_mean) / y_std, y_mean, y_std, squared_differences(x))
+    return _TrainingSet(z, x, (y - y_mean) / y_std, y_mean, y_std)
 
 
 # --------------------------------------------------------------------------- posterior
@@ -306,6 +372,7 @@ class _Posterior:
     theta: Array  # (4, N_THETA)
     factors: tuple[_Factor, ...]  # (4,)
     x: Array  # (n, 6) unit-cube training inputs
+    y_standard: Array  # (n, 4) standardised training outputs
     scale: Array  # (4, 6) sqrt(distance_factor) / l: s = |scale_j * (x - x')|^2
     signal: Array  # (4,) s2, standardised units
     noise: Array  # (4,) sigma2, standardised units
@@ -349,6 +416,7 @@ def _posterior(
         theta=theta,
         factors=factors,
         x=data.x,
+        y_standard=data.y_standard,
         scale=scale,
         signal=signal,
         noise=np.exp(theta[:, IDX_LOG_NOISE]),
@@ -413,7 +481,8 @@ class GPBank:
         self.workers = workers
         self.bounds = _log_bounds(self.config, signal_variance_bounds)
         self._post: _Posterior | None = None
-        self._n_fits = 0
+        self.fit_count = 0
+        """Fits so far: seeds the next fit's random restarts, (seed, fit_count)."""
 
     # ----------------------------------------------------------------- fitting
 
@@ -435,14 +504,15 @@ class GPBank:
         else:
             first = np.tile(_initial_theta(self.bounds), (N_Y, 1))
             n_random, options = self.config.restarts, {}
-        rng = np.random.default_rng((self.seed, self._n_fits))
+        rng = np.random.default_rng((self.seed, self.fit_count))
         random = rng.uniform(self.bounds[:, 0], self.bounds[:, 1], (N_Y, n_random, N_THETA))
-        self._n_fits += 1
+        self.fit_count += 1
+        sq_diff = squared_differences(data.x)
 
         def fit_output(j: int) -> tuple[Array, int]:
             starts = np.vstack([first[j], random[j]])
             y_j = data.y_standard[:, j]
-            return _maximise_lml(data.sq_diff, y_j, self.kernel, self.bounds, starts, options)
+            return _maximise_lml(sq_diff, y_j, self.kernel, self.bounds, starts, options)
 
         with _blas_threads().limit(limits=1, user_api="blas"):
             if self.workers > 1:
@@ -461,21 +531,91 @@ class GPBank:
         """
         data = _training_set(z, y, self.domain)
         theta = self.theta if theta is None else np.array(theta, dtype=float)
-        return self._install(data, theta.reshape(N_Y, N_THETA), [0] * N_Y, False)
+        with _blas_threads().limit(limits=1, user_api="blas"):
+            return self._install(data, theta.reshape(N_Y, N_THETA), [0] * N_Y, False)
+
+    def update(self, z: Array, y: Array) -> tuple[FitSummary, ...]:
+        """Condition on z (n + k, 6), y (n + k, 4) whose first n inputs are the current
+        training inputs, hyperparameters fixed, by growing each Cholesky factor by the k
+        new points (:func:`_extend_factor`, O(n^2 k)) instead of refactorising (O(n^3)).
+
+        The outputs are re-standardised on all of y, which changes the weights alpha
+        (O(n^2) triangular solves) but not the factor: K + sigma2 I does not depend on
+        y. The result equals :meth:`condition` at the current theta to rounding; it
+        falls back to it when z does not extend the training inputs or the grown matrix
+        needs more jitter than the current factor has.
+        """
+        post = self._state()
+        data = _training_set(z, y, self.domain)
+        n = post.x.shape[0]
+        if data.z.shape[0] < n or not np.array_equal(data.z[:n], post.z):
+            return self.condition(z, y)
+        new = data.x[n:]
+        with _blas_threads().limit(limits=1, user_api="blas"):
+            try:
+                factors = tuple(
+                    _extend_factor(
+                        post.factors[j],
+                        _gram(post.x, new, post.scale[j], post.signal[j], self.kernel),
+                        _gram(new, new, post.scale[j], post.signal[j], self.kernel),
+                        post.noise[j],
+                        data.y_standard[:, j],
+                    )
+                    for j in range(N_Y)
+                )
+            except np.linalg.LinAlgError:
+                return self._install(data, post.theta, [0] * N_Y, False)
+            return self._publish(data, post.theta, factors, [0] * N_Y, False)
+
+    def restore(self, z: Array, y: Array, theta: Array, fit_count: int) -> None:
+        """Condition on z, y at saved hyperparameters theta (4, N_THETA) and set the fit
+        counter: the bank a resumed study continues from (same next fit as if never stopped)."""
+        self.condition(z, y, theta)
+        self.fit_count = int(fit_count)
 
     def _install(
         self, data: _TrainingSet, theta: Array, evaluations: list[int], warm: bool
     ) -> tuple[FitSummary, ...]:
         """Factorise every GP at theta, publish the posterior, summarise."""
-        factors = tuple(
-            _factorise(theta[j], data.sq_diff, data.y_standard[:, j], self.kernel)[0]
-            for j in range(N_Y)
-        )
+        factors = []
+        for j in range(N_Y):
+            scale = np.sqrt(self.kernel.distance_factor) * np.exp(-theta[j, :N_Z])
+            K = _gram(data.x, data.x, scale, np.exp(theta[j, IDX_LOG_SIGNAL]), self.kernel)
+            factors.append(_factor(K, np.exp(theta[j, IDX_LOG_NOISE]), data.y_standard[:, j]))
+        return self._publish(data, theta, tuple(factors), evaluations, warm)
+
+    def _publish(
+        self,
+        data: _TrainingSet,
+        theta: Array,
+        factors: tuple[_Factor, ...],
+        evaluations: list[int],
+        warm: bool,
+    ) -> tuple[FitSummary, ...]:
         self._post = _posterior(data, theta, factors, self.kernel, self.domain)
         return tuple(
             FitSummary(name, theta[j], factors[j].log_marginal_likelihood, evaluations[j], warm)
             for j, name in enumerate(Y_NAMES)
         )
+
+    def projected_gradient(self) -> Array:
+        """(4, N_THETA) gradient of each GP's log marginal likelihood at the current
+        hyperparameters and training set [nats per log unit], from the current factors
+        (one evaluation, no optimisation), with the components that push a parameter
+        sitting on its bound further out set to zero (the L-BFGS-B projected gradient):
+        zero at a converged fit, growing as new points pull the optimum away."""
+        post = self._state()
+        with _blas_threads().limit(limits=1, user_api="blas"):
+            grad = np.array(
+                [
+                    _gradient_at_factor(post.theta[j], post.x, post.factors[j], self.kernel)
+                    for j in range(N_Y)
+                ]
+            )
+        at_lower = post.theta <= self.bounds[:, 0] + 1e-8
+        at_upper = post.theta >= self.bounds[:, 1] - 1e-8
+        grad[(at_lower & (grad < 0)) | (at_upper & (grad > 0))] = 0.0
+        return grad
 
     # ----------------------------------------------------------------- state
 

@@ -44,6 +44,16 @@ def test_decision_bench_json(capsys: pytest.CaptureFixture[str]) -> None:
     for t in doc["timings"]:
         assert t["total_s"] == pytest.approx(sum(t["parts_s"].values()))
         assert t["steps"] > 1 and t["lml_evaluations"] > 0
+        assert t["policy_total_s"] == pytest.approx(sum(t["policy_parts_s"].values()))
+
+
+def test_decision_bench_above_the_cold_and_refit_limits(capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["bench", "decision", "--sizes", "16,40", "--repeats", "1", "--json"]
+    doc = _json_stdout(capsys, [*argv, "--cold-max", "20", "--refit-max", "20"])
+    small, large = doc["timings"]
+    assert small["cold_fit_s"] > 0 and small["refit_s"] > 0
+    assert large["cold_fit_s"] is None and large["refit_s"] is None and large["total_s"] is None
+    assert large["policy_total_s"] > 0 and large["update_s"] > 0
 
 
 def test_checkpoints_hold_the_last_value_and_start_unknown() -> None:

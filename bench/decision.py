@@ -143,10 +143,11 @@ def realistic_doe(config: StudyConfig, n: int, seed: int = 0) -> Doe:
 class DecisionTiming:
     """Median wall times [s] of the parts of one decision at n DoE points, and counts.
 
-    Two decisions: refit every iteration (``refit`` + the rest: ``total_s``) and the
-    incremental one of an update policy between re-optimisations (``update`` of the
-    factors by the last BATCH points + one ``gradient`` check + the rest:
-    ``policy_total_s``). ``refit_s`` is a full (warm-started) re-optimisation, None
+    Three decisions: refit every iteration (``refit`` + the rest: ``total_s``, the
+    ``always`` policy), and between re-optimisations the incremental one (``update``
+    of the factors by the last BATCH points + the rest: ``update_total_s``, the
+    ``every_k`` policy) and that plus one ``gradient`` check (``policy_total_s``, the
+    ``gradient`` policy). ``refit_s`` is a full (warm-started) re-optimisation, None
     above ``--refit-max`` points; ``cold_fit_s`` None above ``--cold-max`` (the bank
     then starts from the hyperparameters of a cold fit on the first --cold-max points).
     """
@@ -161,6 +162,7 @@ class DecisionTiming:
     variance_s: float
     selection_s: float
     total_s: float | None
+    update_total_s: float
     policy_total_s: float
     lml_evaluations: int | None
     steps: int
@@ -275,6 +277,7 @@ def time_parts(
         variance_s=variance_s,
         selection_s=selection_s,
         total_s=None if refit_s is None else refit_s + rest,
+        update_total_s=update_s + rest,
         policy_total_s=update_s + gradient_s + rest,
         lml_evaluations=evaluations,
         steps=len(traj.t),
@@ -306,6 +309,7 @@ def decision_table(timings: list[DecisionTiming]) -> str:
             _ms(d.variance_s, 2),
             _ms(d.selection_s, 2),
             _ms(d.total_s),
+            _ms(d.update_total_s),
             _ms(d.policy_total_s),
         ]
         for d in timings
@@ -322,8 +326,9 @@ def decision_table(timings: list[DecisionTiming]) -> str:
         "RHS/steps",
         "variance [ms]",
         "selection [ms]",
-        "total, refit [ms]",
-        "total, update+gradient [ms]",
+        "total: refit [ms]",
+        "update [ms]",
+        "update+gradient [ms]",
     ]
     return format_table(headers, rows)
 
@@ -334,10 +339,12 @@ def target_lines(timings: list[DecisionTiming]) -> list[str]:
     for d in timings:
         if d.n in POLICY_TARGET_S:
             limit = POLICY_TARGET_S[d.n]
-            verdict = "met" if d.policy_total_s <= limit else "MISSED"
-            lines.append(
-                f"decision (update + gradient) <= {limit * 1e3:.0f} ms at n = {d.n}: {verdict}"
-            )
+            for what, total in (
+                ("update", d.update_total_s),
+                ("update+gradient", d.policy_total_s),
+            ):
+                verdict = "met" if total <= limit else "MISSED"
+                lines.append(f"decision ({what}) <= {limit * 1e3:.0f} ms at n = {d.n}: {verdict}")
         if d.n == REFIT_TARGET_N and d.refit_s is not None:
             verdict = "met" if d.refit_s <= REFIT_TARGET_S else "MISSED"
             lines.append(

@@ -8,6 +8,7 @@ import pytest
 from altraj.common.domain import IDX_ALPHA, IDX_DELTA, IDX_FAR, IDX_H, IDX_MACH, IDX_MPROP, Domain
 from altraj.orchestrator.config import DomainConfig, PriorCorridor
 from altraj.orchestrator.core.doe import (
+    _lhs,
     adapted_lhs,
     corridor_design,
     corridor_map,
@@ -126,3 +127,11 @@ def test_everything_is_clipped_to_the_domain() -> None:
 def test_rejects_an_empty_design() -> None:
     with pytest.raises(ValueError, match="at least one point"):
         unit_lhs(0, seed=0)
+
+
+@pytest.mark.parametrize(("n", "d", "seed"), [(1, 6, 0), (20, 6, 3), (57, 7, 11)])
+def test_lhs_is_scipys_latin_hypercube_point_for_point(n: int, d: int, seed: int) -> None:
+    from scipy.stats import qmc
+
+    expected = qmc.LatinHypercube(d=d, rng=np.random.default_rng(seed)).random(n)
+    np.testing.assert_array_equal(_lhs(n, d, seed), expected)

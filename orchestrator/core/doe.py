@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import qmc
 
 from altraj.common.domain import IDX_H, IDX_MACH, IDX_MPROP, N_Z, Domain
 from altraj.orchestrator.config import PriorCorridor
@@ -49,10 +48,24 @@ CORRIDOR_COLUMNS: tuple[int, ...] = (IDX_H, IDX_MACH, IDX_MPROP)
 
 
 def _lhs(n: int, d: int, seed: int) -> NDArray[np.float64]:
-    """(n, d) scrambled Latin hypercube in [0, 1)^d, reproducible from ``seed``."""
+    """(n, d) scrambled Latin hypercube in [0, 1)^d, reproducible from ``seed``.
+
+    McKay, Beckman & Conover (1979): column j is (pi_j - u_j) / n with pi_j a random
+    permutation of 1..n and u_j uniform on [0, 1). The draws are those of
+    ``scipy.stats.qmc.LatinHypercube(d, rng=default_rng(seed)).random(n)`` (from the
+    child Generator scipy spawns: all of u, then one shuffle per column), so the design
+    is the same point for point (a test checks it); written out because importing
+    ``scipy.stats`` costs ~0.6 s of start-up.
+    """
     if n < 1:
         raise ValueError(f"a design needs at least one point, got n = {n}")
-    return qmc.LatinHypercube(d=d, rng=np.random.default_rng(seed)).random(n)
+    # scipy draws from a child spawned off the Generator it is given
+    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
+    jitter = rng.uniform(size=(n, d))
+    strata = np.tile(np.arange(1, n + 1), (d, 1))
+    for column in strata:
+        rng.shuffle(column)
+    return (strata.T - jitter) / n
 
 
 def unit_lhs(n: int, seed: int) -> NDArray[np.float64]:

@@ -174,7 +174,7 @@ def _extend_factor(
     C, info = dpotrf(S, lower=1, clean=1)
     if info != 0:
         raise np.linalg.LinAlgError("the grown covariance matrix is not positive definite")
-    chol = np.zeros((n + k, n + k))
+    chol = np.zeros((n + k, n + k), order="F")  # LAPACK order: no copy in dpotrs
     chol[:n, :n] = L
     chol[n:, :n] = B
     chol[n:, n:] = C

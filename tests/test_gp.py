@@ -455,3 +455,40 @@ def test_restore_sets_the_fit_counter_and_hyperparameters() -> None:
     np.testing.assert_array_equal(
         [s.theta for s in again.fit(z2, y2)], [s.theta for s in bank.fit(z2, y2)]
     )
+
+
+def test_every_batch_method_runs_with_the_blas_thread_policy() -> None:
+    """The kernel profile records BLAS's thread count while each batch method runs."""
+    from dataclasses import replace as dc_replace
+
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from altraj.orchestrator.core.gp import BLAS_THREADS
+
+    seen: list[int] = []
+
+    def spying(profile):
+        def wrapped(s):
+            seen.extend(
+                lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"
+            )
+            return profile(s)
+
+        return wrapped
+
+    z, y = training_set(30, seed=11)
+    bank = GPBank(DOMAIN)
+    kernel = bank.kernel
+    bank.kernel = dc_replace(kernel, profile=spying(kernel.profile))
+    zq = z[:5]
+    with threadpool_limits(limits=2, user_api="blas"):
+        for call in (
+            lambda: bank.condition(z[:25], y[:25], fixed_theta(11)),
+            lambda: bank.update(z, y),
+            lambda: bank.predict_mean(zq),
+            lambda: bank.predict_variance(zq),
+            lambda: bank.conditioned_variance(zq, z[:2] + 1.0),
+        ):
+            seen.clear()
+            call()
+            assert seen and set(seen) == {BLAS_THREADS}

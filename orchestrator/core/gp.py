@@ -35,9 +35,11 @@ infill of DESIGN.md), by a block Cholesky update.
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
-from functools import cache
+from functools import cache, wraps
+from typing import Any, TypeVar, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -315,6 +317,28 @@ def _blas_threads() -> ThreadpoolController:
     return ThreadpoolController()
 
 
+BLAS_THREADS = 1
+"""BLAS threads of every matrix operation of the bank (its one thread policy). At the
+sizes of a study (n up to a few thousand, a few dozen query points) one thread is
+faster on a shared 2-core machine: predict_variance took 9.7-10.4 ms per call with
+OpenBLAS's two threads vs 2.8-3.0 ms with one under contention (issue 15)."""
+
+_Method = TypeVar("_Method", bound=Callable[..., Any])
+
+
+def _blas_policy(method: _Method) -> _Method:
+    """Run a bank method with BLAS held to BLAS_THREADS (restored afterwards). The
+    single-row paths (mean_row, a one-row pitching_moment) do not take it: their BLAS
+    calls are vector-sized and they run thousands of times per trajectory."""
+
+    @wraps(method)
+    def limited(*args: Any, **kwargs: Any) -> Any:
+        with _blas_threads().limit(limits=BLAS_THREADS, user_api="blas"):
+            return method(*args, **kwargs)
+
+    return cast(_Method, limited)
+
+
 # --------------------------------------------------------------------------- training set
 
 
@@ -486,6 +510,7 @@ class GPBank:
 
     # ----------------------------------------------------------------- fitting
 
+    @_blas_policy
     def fit(self, z: Array, y: Array, warm_start: bool | None = None) -> tuple[FitSummary, ...]:
         """Fit all four GPs' hyperparameters on z (n, 6), y (n, 4), original units.
 
@@ -493,7 +518,7 @@ class GPBank:
         yet) runs L-BFGS-B from the previous hyperparameters plus ``warm_restarts``
         random starts, to ``warm_ftol``; a cold start from :func:`_initial_theta`
         plus ``config.restarts`` random starts uniform in the log bounds.
-        BLAS is held to one thread meanwhile (faster at these sizes).
+        BLAS is held to BLAS_THREADS meanwhile (as in every batch method).
         Raises ValueError for fewer than 2 points or a non-finite value (naming it).
         """
         data = _training_set(z, y, self.domain)
@@ -514,15 +539,15 @@ class GPBank:
             y_j = data.y_standard[:, j]
             return _maximise_lml(sq_diff, y_j, self.kernel, self.bounds, starts, options)
 
-        with _blas_threads().limit(limits=1, user_api="blas"):
-            if self.workers > 1:
-                with ThreadPoolExecutor(self.workers) as pool:
-                    results = list(pool.map(fit_output, range(N_Y)))
-            else:
-                results = [fit_output(j) for j in range(N_Y)]
-            theta = np.array([theta_j for theta_j, _ in results])
-            return self._install(data, theta, [count for _, count in results], warm)
+        if self.workers > 1:
+            with ThreadPoolExecutor(self.workers) as pool:
+                results = list(pool.map(fit_output, range(N_Y)))
+        else:
+            results = [fit_output(j) for j in range(N_Y)]
+        theta = np.array([theta_j for theta_j, _ in results])
+        return self._install(data, theta, [count for _, count in results], warm)
 
+    @_blas_policy
     def condition(self, z: Array, y: Array, theta: Array | None = None) -> tuple[FitSummary, ...]:
         """Condition on z (n, 6), y (n, 4) with fixed hyperparameters (no optimisation).
 
@@ -531,9 +556,9 @@ class GPBank:
         """
         data = _training_set(z, y, self.domain)
         theta = self.theta if theta is None else np.array(theta, dtype=float)
-        with _blas_threads().limit(limits=1, user_api="blas"):
-            return self._install(data, theta.reshape(N_Y, N_THETA), [0] * N_Y, False)
+        return self._install(data, theta.reshape(N_Y, N_THETA), [0] * N_Y, False)
 
+    @_blas_policy
     def update(self, z: Array, y: Array) -> tuple[FitSummary, ...]:
         """Condition on z (n + k, 6), y (n + k, 4) whose first n inputs are the current
         training inputs, hyperparameters fixed, by growing each Cholesky factor by the k
@@ -551,21 +576,20 @@ class GPBank:
         if data.z.shape[0] < n or not np.array_equal(data.z[:n], post.z):
             return self.condition(z, y)
         new = data.x[n:]
-        with _blas_threads().limit(limits=1, user_api="blas"):
-            try:
-                factors = tuple(
-                    _extend_factor(
-                        post.factors[j],
-                        _gram(post.x, new, post.scale[j], post.signal[j], self.kernel),
-                        _gram(new, new, post.scale[j], post.signal[j], self.kernel),
-                        post.noise[j],
-                        data.y_standard[:, j],
-                    )
-                    for j in range(N_Y)
+        try:
+            factors = tuple(
+                _extend_factor(
+                    post.factors[j],
+                    _gram(post.x, new, post.scale[j], post.signal[j], self.kernel),
+                    _gram(new, new, post.scale[j], post.signal[j], self.kernel),
+                    post.noise[j],
+                    data.y_standard[:, j],
                 )
-            except np.linalg.LinAlgError:
-                return self._install(data, post.theta, [0] * N_Y, False)
-            return self._publish(data, post.theta, factors, [0] * N_Y, False)
+                for j in range(N_Y)
+            )
+        except np.linalg.LinAlgError:
+            return self._install(data, post.theta, [0] * N_Y, False)
+        return self._publish(data, post.theta, factors, [0] * N_Y, False)
 
     def restore(self, z: Array, y: Array, theta: Array, fit_count: int) -> None:
         """Condition on z, y at saved hyperparameters theta (4, N_THETA) and set the fit
@@ -598,6 +622,7 @@ class GPBank:
             for j, name in enumerate(Y_NAMES)
         )
 
+    @_blas_policy
     def projected_gradient(self) -> Array:
         """(4, N_THETA) gradient of each GP's log marginal likelihood at the current
         hyperparameters and training set [nats per log unit], from the current factors
@@ -605,13 +630,12 @@ class GPBank:
         sitting on its bound further out set to zero (the L-BFGS-B projected gradient):
         zero at a converged fit, growing as new points pull the optimum away."""
         post = self._state()
-        with _blas_threads().limit(limits=1, user_api="blas"):
-            grad = np.array(
-                [
-                    _gradient_at_factor(post.theta[j], post.x, post.factors[j], self.kernel)
-                    for j in range(N_Y)
-                ]
-            )
+        grad = np.array(
+            [
+                _gradient_at_factor(post.theta[j], post.x, post.factors[j], self.kernel)
+                for j in range(N_Y)
+            ]
+        )
         at_lower = post.theta <= self.bounds[:, 0] + 1e-8
         at_upper = post.theta >= self.bounds[:, 1] - 1e-8
         grad[(at_lower & (grad < 0)) | (at_upper & (grad > 0))] = 0.0
@@ -658,6 +682,7 @@ class GPBank:
         post = self._state()
         return post.noise + np.array([factor.jitter for factor in post.factors])
 
+    @_blas_policy
     def solve(self, rhs: Array) -> Array:
         """(K_j + sigma2_j I)^-1 rhs[:, j] for every GP j: (n, 4) -> (n, 4), standardised
         units, by the fit's Cholesky factors (the weights of a pathwise sample)."""
@@ -706,6 +731,7 @@ class GPBank:
         scale = post.scale[j]
         return self.kernel.profile(cdist(a * scale, b * scale, "sqeuclidean"))
 
+    @_blas_policy
     def predict_mean(self, z: Array) -> Array:
         """Posterior means (m, 4) at z (m, 6), original units (R&W eq. 2.25, paper eq. 7)."""
         post = self._state()
@@ -745,20 +771,15 @@ class GPBank:
         V = self._whitened_cross(post, u, j)
         return post.signal[j] - np.einsum("nm,nm->m", V, V), V
 
+    @_blas_policy
     def predict_variance(self, z: Array) -> Array:
-        """Latent posterior variances (m, 4) at z (m, 6), original units squared (eq. 8).
-
-        BLAS is held to one thread: these small triangular solves ran 3x slower with
-        OpenBLAS's two threads on two busy cores (docs/benchmarks.md, "Decision")."""
-        with _blas_threads().limit(limits=1, user_api="blas"):
-            return self._predict_variance(z)
-
-    def _predict_variance(self, z: Array) -> Array:
+        """Latent posterior variances (m, 4) at z (m, 6), original units squared (eq. 8)."""
         post = self._state()
         u = self.domain.to_unit(np.atleast_2d(z))
         var = np.column_stack([self._standard_variance(post, u, j)[0] for j in range(N_Y)])
         return np.maximum(var, 0.0) * post.y_std**2
 
+    @_blas_policy
     def conditioned_variance(self, z_query: Array, z_extra: Array) -> Array:
         """Variances (m, 4) at z_query (m, 6) if z_extra (k, 6) joined the training set.
 
@@ -769,10 +790,6 @@ class GPBank:
         Cholesky factor of the (k, k) matrix: the block update of the training
         factor, not a refit. k = 0 gives :meth:`predict_variance`.
         """
-        with _blas_threads().limit(limits=1, user_api="blas"):
-            return self._conditioned_variance(z_query, z_extra)
-
-    def _conditioned_variance(self, z_query: Array, z_extra: Array) -> Array:
         post = self._state()
         q = self.domain.to_unit(np.atleast_2d(z_query))
         e = self.domain.to_unit(np.asarray(z_extra, dtype=float).reshape(-1, N_Z))

@@ -29,7 +29,8 @@ from altraj.bench.timing import machine
 from altraj.common.errors import UserError
 from altraj.common.processes import python_command
 
-MODES = ("sync", "async")
+MODES = ("sync", "sync-multi", "async")
+"""``sync-multi``: sync with ``infill.points_per_iteration`` = the worker count."""
 CONNECT_TIMEOUT_S = 120.0
 
 
@@ -38,7 +39,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="FILE", help="study TOML (default: the example ascent)")
     parser.add_argument("--cost", type=float, default=1.0, help="seconds per exact call")
     parser.add_argument("--workers", default="1,2,4,8", metavar="N,N", help="worker counts")
-    parser.add_argument("--modes", default="sync,async", metavar="M,M", help="sync and/or async")
+    parser.add_argument(
+        "--modes",
+        default="sync,async",
+        metavar="M,M",
+        help="sync (the paper's 1-4 points per iteration), sync-multi (as many as workers), async",
+    )
     parser.add_argument("--budget", type=int, help="override the study's call budget")
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
 
@@ -59,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     workers = [int(n) for n in _parse_list(args.workers, "--workers")]
     modes = _parse_list(args.modes, "--modes")
     if any(n < 1 for n in workers) or any(m not in MODES for m in modes):
-        raise UserError("--workers takes counts >= 1, --modes takes sync and/or async")
+        raise UserError(f"--workers takes counts >= 1, --modes takes {', '.join(MODES)}")
     config = _config(args.config, None, args.budget)
     reference = compute_reference(config)
     direct_s = reference.exact_calls * args.cost
@@ -72,6 +78,8 @@ def run(args: argparse.Namespace) -> int:
                 _say(f"{mode} with {n} workers, {args.cost:g} s per call ...")
                 row = _child_run(args, n, mode, Path(tmp))
                 row["speedup"] = direct_s / row["wall_s"] if row["wall_s"] > 0 else None
+                row["ideal_s"] = ideal_s(row, args.cost)
+                row["over_ideal"] = row["wall_s"] / row["ideal_s"] if row["ideal_s"] > 0 else None
                 _say(_row_line(row))
                 rows.append(row)
     out = {
@@ -89,12 +97,23 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _config(path: str | None, mode: str | None, budget: int | None) -> Any:
-    """The study config with optional mode and budget overrides."""
+def ideal_s(row: dict[str, Any], cost_s: float) -> float:
+    """The run's ideal wall time [s]: its exact calls spread evenly over the workers,
+    plus its decisions (refit + trajectory, on the loop): calls / workers x cost + decisions."""
+    return row["exact_calls"] / row["workers"] * cost_s + row["decision_s"]
+
+
+def _config(
+    path: str | None, mode: str | None, budget: int | None, workers: int | None = None
+) -> Any:
+    """The study config with optional mode and budget overrides (``sync-multi``: sync
+    with ``workers`` points per iteration)."""
     from altraj.orchestrator.config import load_config, parse_config
 
     data = load_config(path).model_dump(mode="json")
-    if mode is not None:
+    if mode == "sync-multi":
+        data["infill"].update(mode="sync", points_per_iteration=workers or 1)
+    elif mode is not None:
         data["infill"]["mode"] = mode
     if budget is not None:
         data["stop"]["budget"] = budget
@@ -112,7 +131,8 @@ def _row_line(row: dict[str, Any]) -> str:
         f"{row['exact_calls']} calls, {row['iterations']} iterations "
         f"({row['decision_s']:.1f} s refit + trajectory), stop {row['stop_reason']}, "
         f"err h {err.get('alt_mean_pct', float('nan')):.3f}% "
-        f"M {err.get('mach_mean_pct', float('nan')):.3f}%, speedup {row['speedup']:.1f}x"
+        f"M {err.get('mach_mean_pct', float('nan')):.3f}%, speedup {row['speedup']:.1f}x, "
+        f"{row['over_ideal']:.2f}x the ideal {row['ideal_s']:.1f} s"
     )
 
 
@@ -142,16 +162,18 @@ def _print_table(out: dict[str, Any]) -> None:
     print(f"altraj bench speedup  {m['date']}  {m['cpus']} CPUs  cost {out['cost_s']:g} s/call")
     print(f"direct sequential: {out['reference_calls']} calls, {out['direct_s']:.0f} s")
     print(
-        f"{'mode':5s} {'workers':>7s} {'wall s':>8s} {'calls':>6s} {'iters':>6s} "
-        f"{'fit+traj s':>10s} {'err h %':>8s} {'err M %':>8s} {'speedup':>8s}"
+        f"{'mode':10s} {'workers':>7s} {'wall s':>8s} {'calls':>6s} {'iters':>6s} "
+        f"{'fit+traj s':>10s} {'err h %':>8s} {'err M %':>8s} {'speedup':>8s} "
+        f"{'ideal s':>8s} {'/ideal':>7s}"
     )
     for r in out["runs"]:
         err = r["error_vs_reference"] or {}
         print(
-            f"{r['mode']:5s} {r['workers']:7d} {r['wall_s']:8.1f} {r['exact_calls']:6d} "
+            f"{r['mode']:10s} {r['workers']:7d} {r['wall_s']:8.1f} {r['exact_calls']:6d} "
             f"{r['iterations']:6d} {r['decision_s']:10.1f} "
             f"{err.get('alt_mean_pct', float('nan')):8.3f} "
-            f"{err.get('mach_mean_pct', float('nan')):8.3f} {r['speedup']:7.1f}x"
+            f"{err.get('mach_mean_pct', float('nan')):8.3f} {r['speedup']:7.1f}x "
+            f"{r['ideal_s']:8.1f} {r['over_ideal']:6.2f}x"
         )
     for n, gain in out["async_over_sync"].items():
         print(f"async vs sync with {n} workers: {gain:.2f}x faster")
@@ -175,7 +197,7 @@ def _one_run(args: argparse.Namespace) -> dict[str, Any]:
     from altraj.orchestrator.service import open_store, serve_study
 
     n = int(args.workers)
-    config = _config(args.config, args.mode, args.budget)
+    config = _config(args.config, args.mode, args.budget, n)
     reference = load_reference(Path(args.tmp) / "reference.h5")
     study_name = f"speedup-{args.mode}-{n}"
     store = open_store(Path(args.tmp) / f"{study_name}.h5", config, study_name, resume=False)

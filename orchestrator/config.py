@@ -178,6 +178,13 @@ class InfillConfig(_Section):
     mode: Literal["sync", "async"] = "sync"
     initial_points: int = Field(20, ge=2)
     seed: int = 0
+    points_per_iteration: int = Field(
+        0,
+        ge=0,
+        description="sync: 0 picks the paper's 1-4 points (each output's variance peak) per "
+        "iteration; k > 0 picks k, greedily on the variance conditioned on the points already "
+        "chosen (set it to the worker count to keep every worker busy)",
+    )
 
 
 FailureAction = Literal["drop", "abort"]

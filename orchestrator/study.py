@@ -408,7 +408,17 @@ class Study:
     def _select(self, it: IterationRecord) -> NDArray[np.float64]:
         z_k, variance = self._candidates(it)
         known = self._known_inputs()
-        _, chosen = select_gp(z_k, variance, known, self.domain, DEDUP_TOL)
+        if self.config.infill.points_per_iteration:
+            _, chosen = select_batch(
+                z_k,
+                self.config.infill.points_per_iteration,
+                self.bank.conditioned_variance,
+                known,
+                self.domain,
+                dedup_tol=DEDUP_TOL,
+            )
+        else:
+            _, chosen = select_gp(z_k, variance, known, self.domain, DEDUP_TOL)
         if self.config.infill.strategy == "random":
             rng = np.random.default_rng([self.config.infill.seed, it.index])
             _, chosen = select_random(z_k, len(chosen), known, self.domain, rng)

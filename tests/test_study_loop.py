@@ -260,3 +260,16 @@ def test_a_resumed_study_makes_the_same_design_as_one_never_stopped(tmp_path, po
         [r.z for r in after.doe], [r.z for r in straight.record.doe], rtol=1e-9, atol=1e-12
     )
     assert len(after.iterations) == len(straight.record.iterations)
+
+
+def test_sync_multi_point_iterations_fill_the_requested_number_of_workers(reference):
+    """points_per_iteration = 6: every iteration but the last proposes 6 distinct new
+    points (the paper's rule gives at most 4), and the study still converges."""
+    cfg = config(infill={"points_per_iteration": 6}, stop={"budget": 60})
+    study = Study(cfg, LocalEvaluator(evaluate_point), reference=reference)
+    summary = study.run()
+    sizes = [len(it.selected_job_ids) for it in study.record.iterations[:-1]]
+    assert sizes and all(n == 6 for n in sizes[:-1]) and 0 < sizes[-1] <= 6
+    z = np.array([r.z for r in study.record.doe])
+    assert len(np.unique(z.round(12), axis=0)) == len(z)
+    assert summary.error_vs_reference["alt_mean_pct"] < 1.0

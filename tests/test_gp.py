@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import warnings
 
 import numpy as np
@@ -443,13 +444,14 @@ def test_projected_gradient_matches_the_likelihood_gradient(kernel: str) -> None
     assert np.abs(fitted[interior]).max() < 1e-2 * np.abs(grad).max()
 
 
-def test_restore_sets_the_fit_counter_and_hyperparameters() -> None:
+def test_state_dict_restores_the_fit_counter_and_hyperparameters() -> None:
     z, y = training_set(30, seed=8)
     bank = GPBank(DOMAIN, seed=2)
     bank.fit(z, y)
     bank.fit(z, y)
     again = GPBank(DOMAIN, seed=2)
-    again.restore(z, y, bank.theta, bank.fit_count)
+    again.load_state(json.loads(json.dumps(bank.state_dict())), z, y)
+    assert again.fit_count == bank.fit_count == 2
     np.testing.assert_array_equal(again.theta, bank.theta)
     z2, y2 = training_set(34, seed=9)
     np.testing.assert_array_equal(

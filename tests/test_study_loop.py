@@ -222,12 +222,13 @@ def test_reading_jobs_in_flight_while_another_thread_records_results(tmp_path):
     thread = threading.Thread(target=recorder)
     thread.start()
     while not done.is_set():
-        assert study._known_inputs().shape[1] == N_Z  # no "dict changed size" error
+        # no "dict changed size" error
+        assert all(len(z) == N_Z for z, _ in study._pending_items().values())
     thread.join()
     store.close()
 
 
-@pytest.mark.parametrize("policy", ["always", "gradient"])
+@pytest.mark.parametrize("policy", ["refit", "every_k", "gradient"])
 def test_a_resumed_study_makes_the_same_design_as_one_never_stopped(tmp_path, policy):
     """Budget B then resumed to 60 vs straight to 60 (sync): the same rows in the same
     order. B is an iteration boundary of the straight run (a budget that cuts an

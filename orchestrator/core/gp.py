@@ -507,6 +507,7 @@ class GPBank:
         self._post: _Posterior | None = None
         self.fit_count = 0
         """Fits so far: seeds the next fit's random restarts, (seed, fit_count)."""
+        self._factor_sizes: list[int] = []  # last full factorisation's n, then each growth's
 
     # ----------------------------------------------------------------- fitting
 
@@ -589,13 +590,34 @@ class GPBank:
             )
         except np.linalg.LinAlgError:
             return self._install(data, post.theta, [0] * N_Y, False)
-        return self._publish(data, post.theta, factors, [0] * N_Y, False)
+        summaries = self._publish(data, post.theta, factors, [0] * N_Y, False)
+        self._factor_sizes.append(data.z.shape[0])
+        return summaries
 
-    def restore(self, z: Array, y: Array, theta: Array, fit_count: int) -> None:
-        """Condition on z, y at saved hyperparameters theta (4, N_THETA) and set the fit
-        counter: the bank a resumed study continues from (same next fit as if never stopped)."""
-        self.condition(z, y, theta)
-        self.fit_count = int(fit_count)
+    def state_dict(self) -> dict[str, Any]:
+        """JSON-able: what the next fit needs besides the training set (hyperparameters,
+        the fit counter that seeds its restarts) and how the factors were built (the
+        training-set sizes of the last full factorisation and of each growth since), so
+        that :meth:`load_state` rebuilds them operation for operation; {} before a fit."""
+        if not self.fitted:
+            return {}
+        return {
+            "theta": self.theta.tolist(),
+            "fit_count": self.fit_count,
+            "factor_sizes": list(self._factor_sizes),
+        }
+
+    def load_state(self, state: dict[str, Any], z: Array, y: Array) -> None:
+        """Restore :meth:`state_dict` on the training set z, y whose leading rows are those
+        the saved bank was built on: the bank a resumed study continues from, the same to
+        the last bit as that of a study never stopped (so the same next decisions)."""
+        if not state:
+            return
+        first, *grown = (int(n) for n in state["factor_sizes"])
+        self.condition(z[:first], y[:first], np.asarray(state["theta"], dtype=float))
+        for n in grown:
+            self.update(z[:n], y[:n])
+        self.fit_count = int(state["fit_count"])
 
     def _install(
         self, data: _TrainingSet, theta: Array, evaluations: list[int], warm: bool
@@ -606,7 +628,9 @@ class GPBank:
             scale = np.sqrt(self.kernel.distance_factor) * np.exp(-theta[j, :N_Z])
             K = _gram(data.x, data.x, scale, np.exp(theta[j, IDX_LOG_SIGNAL]), self.kernel)
             factors.append(_factor(K, np.exp(theta[j, IDX_LOG_NOISE]), data.y_standard[:, j]))
-        return self._publish(data, theta, tuple(factors), evaluations, warm)
+        summaries = self._publish(data, theta, tuple(factors), evaluations, warm)
+        self._factor_sizes = [data.z.shape[0]]
+        return summaries
 
     def _publish(
         self,
@@ -778,6 +802,31 @@ class GPBank:
         u = self.domain.to_unit(np.atleast_2d(z))
         var = np.column_stack([self._standard_variance(post, u, j)[0] for j in range(N_Y)])
         return np.maximum(var, 0.0) * post.y_std**2
+
+    @_blas_policy
+    def predict_covariance(self, z: Array) -> Array:
+        """Latent posterior covariances (4, m, m) of each GP between the rows of z (m, 6),
+        original units squared (R&W eq. 2.24): s2 f(x_a, x_b) - V_a . V_b, V = L^-1 k(X, .)."""
+        post = self._state()
+        u = self.domain.to_unit(np.atleast_2d(z))
+        out = np.empty((N_Y, u.shape[0], u.shape[0]))
+        for j in range(N_Y):
+            V = self._whitened_cross(post, u, j)
+            out[j] = post.signal[j] * self._pair_profile(post, u, u, j) - V.T @ V
+            out[j] *= post.y_std[j] ** 2
+        return out
+
+    @_blas_policy
+    def loo_z_scores(self) -> Array:
+        """Leave-one-out standardised residuals (n, 4) of each GP at its training points:
+        (y_i - mu_-i) / sigma_-i = alpha_i / sqrt([K^-1]_ii) (R&W eqs. 5.10-5.12), from the
+        fit's factors (no refit). Near N(0, 1) when the GP's scale is right."""
+        post = self._state()
+        columns = []
+        for factor in post.factors:
+            k_inv, _ = dpotri(factor.chol, lower=1)
+            columns.append(factor.alpha / np.sqrt(np.diag(k_inv)))
+        return np.column_stack(columns)
 
     @_blas_policy
     def conditioned_variance(self, z_query: Array, z_extra: Array) -> Array:

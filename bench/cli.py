@@ -10,6 +10,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "model": ("altraj.bench.model", "microseconds per exact call and per trimmed RHS evaluation"),
     "tolerance": ("altraj.bench.tolerance", "convergence of the direct reference with rtol/atol"),
     "decision": ("altraj.bench.decision", "refit + surrogate trajectory + selection vs DoE size"),
+    "policies": ("altraj.bench.policies", "GP update policies: accuracy and update time"),
     "robustness": ("altraj.bench.robustness", "the paper's Sec. 4.4: strategies x initial DoEs"),
     "dispatch": ("altraj.bench.dispatch", "per-job overhead of the Zenoh protocol"),
     "speedup": ("altraj.bench.speedup", "wall time with a 1 s exact model and 1-8 workers"),

@@ -95,3 +95,13 @@ def test_tolerance_bench_reports_convergence(capsys):
     first, second = out["rows"]
     assert first["rhs_evaluations"] > 0 and second["dh_pct"] is not None
     assert first["converged"] in (True, False)
+
+
+def test_policies_bench_json(capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["bench", "policies", "--scenarios", "example-ascent", "--policies", "refit,every_k"]
+    doc = _json_stdout(capsys, [*argv, "--seeds", "0", "--budget", "26", "--json"])
+    by_policy = {s["policy"]: s for s in doc["summary"]}
+    assert set(by_policy) == {"refit", "every_k"}
+    assert by_policy["refit"]["reoptimised"] == by_policy["refit"]["iterations"]
+    assert by_policy["every_k"]["reoptimised"] < by_policy["every_k"]["iterations"]
+    assert all(r["exact_calls"] <= 26 for r in doc["runs"])

@@ -26,6 +26,7 @@ import json
 import os
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -375,15 +376,23 @@ class StudyStore:
         return cls(path, load_study(path))
 
     def submitted(self, job_id: str, z: NDArray[np.float64], iteration: int) -> None:
+        self.submitted_many([(job_id, z, iteration)])
+
+    def submitted_many(self, jobs: Sequence[tuple[str, NDArray[np.float64], int]]) -> None:
+        """Journal jobs (job id, z, iteration) as submitted with one fsync (group commit)."""
         with self.lock:
-            self.record.pending[job_id] = (np.asarray(z, float), iteration)
+            for job_id, z, iteration in jobs:
+                self.record.pending[job_id] = (np.asarray(z, float), iteration)
             self.journal.append(
-                {
-                    "event": "submitted",
-                    "job_id": job_id,
-                    "z": list(map(float, z)),
-                    "iteration": iteration,
-                }
+                *(
+                    {
+                        "event": "submitted",
+                        "job_id": job_id,
+                        "z": list(map(float, z)),
+                        "iteration": iteration,
+                    }
+                    for job_id, z, iteration in jobs
+                )
             )
 
     def finished(self, *rows: DoeRow) -> list[DoeRow]:

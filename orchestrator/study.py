@@ -281,22 +281,24 @@ class Study:
         prefix while the journal already holds (and the dispatcher may still run)
         ``<prefix>-00``...; reusing one would mix two points under one id.
         """
-        ids: list[str] = []
+        jobs: list[tuple[str, NDArray[np.float64], int]] = []
         taken = self.record.finished_ids | set(self._pending_items())
         k = 0
         for z in np.atleast_2d(points):
             while (job_id := f"{prefix}-{k:02d}") in taken:
                 k += 1
             k += 1
-            self._journal_submitted(job_id, z, iteration)
-            ids.append(job_id)
-        return ids
+            jobs.append((job_id, z, iteration))
+        self._journal_submitted(jobs)
+        return [job_id for job_id, _, _ in jobs]
 
-    def _journal_submitted(self, job_id: str, z: NDArray[np.float64], iteration: int) -> None:
+    def _journal_submitted(self, jobs: list[tuple[str, NDArray[np.float64], int]]) -> None:
+        """Journal (job id, z, iteration) as submitted, all with one fsync."""
         if self.store is not None:
-            self.store.submitted(job_id, z, iteration)
+            self.store.submitted_many(jobs)
         else:
-            self.record.pending[job_id] = (np.asarray(z, float), iteration)
+            for job_id, z, iteration in jobs:
+                self.record.pending[job_id] = (np.asarray(z, float), iteration)
 
     def _send(self, ids: list[str]) -> None:
         for job_id in ids:
@@ -304,27 +306,21 @@ class Study:
 
     def record_result(self, result: EvaluationResult) -> None:
         """Record a finished job (idempotent by job id; durable before it returns)."""
-        _, iteration = self.record.pending.get(result.job_id, (result.z, -1))
-        row = DoeRow(
-            job_id=result.job_id,
-            z=np.asarray(result.z, float),
-            y=None if result.y is None else np.asarray(result.y, float),
-            iteration=iteration,
-            attempt=result.attempt,
-            worker=result.worker,
-            wall_s=result.wall_s,
-            failure_class=str(result.failure_class or ""),
-            message=result.message,
-            log_tail=result.log_tail,
-        )
+        self.record_results([result])
+
+    def record_results(self, results: list[EvaluationResult]) -> None:
+        """Record finished jobs that arrived together with one journal fsync (group
+        commit; idempotent by job id; durable before it returns)."""
+        rows = [self._doe_row(result) for result in results]
         if self.store is not None:
-            new = self.store.finished(row)
-        elif row.job_id not in self.record.finished_ids:
-            self.record.doe.append(row)
-            self.record.pending.pop(row.job_id, None)
-            new = [row]
+            new = self.store.finished(*rows)
         else:
             new = []
+            for row in rows:
+                if row.job_id not in self.record.finished_ids:
+                    self.record.doe.append(row)
+                    self.record.pending.pop(row.job_id, None)
+                    new.append(row)
         for r in new:
             if not r.ok and self._failure_action(r.failure_class) == "abort":
                 self.abort(
@@ -340,12 +336,26 @@ class Study:
                 log_tail=r.log_tail[-2000:],
             )
 
+    def _doe_row(self, result: EvaluationResult) -> DoeRow:
+        _, iteration = self.record.pending.get(result.job_id, (result.z, -1))
+        return DoeRow(
+            job_id=result.job_id,
+            z=np.asarray(result.z, float),
+            y=None if result.y is None else np.asarray(result.y, float),
+            iteration=iteration,
+            attempt=result.attempt,
+            worker=result.worker,
+            wall_s=result.wall_s,
+            failure_class=str(result.failure_class or ""),
+            message=result.message,
+            log_tail=result.log_tail,
+        )
+
     def _collect_all(self) -> None:
         """Wait until every submitted job has returned (the synchronous iteration)."""
         while self.evaluator.pending():
             self._check_abort()
-            for result in self.evaluator.results(timeout=1.0):
-                self.record_result(result)
+            self.record_results(self.evaluator.results(timeout=1.0))
         self._check_abort()
 
     # -- the steps ----------------------------------------------------------------------
@@ -363,9 +373,13 @@ class Study:
         if not self.record.iterations:
             points = adapted_lhs(n, self.config.prior, self.domain, self.config.infill.seed)
             taken = self.record.finished_ids | set(self._pending_items())
-            for k, z in enumerate(points):
-                if (job_id := f"{prefix}-{k:02d}") not in taken:
-                    self._journal_submitted(job_id, z, iteration=0)
+            self._journal_submitted(
+                [
+                    (job_id, z, 0)
+                    for k, z in enumerate(points)
+                    if (job_id := f"{prefix}-{k:02d}") not in taken
+                ]
+            )
             if self.store is not None:
                 self.store.flush()
         self._resubmit_pending()
@@ -593,8 +607,7 @@ class Study:
         while self.evaluator.pending() and not self._stop_requested.is_set():
             self._check_abort()
             results = self.evaluator.results(timeout=1.0)
-            for result in results:
-                self.record_result(result)
+            self.record_results(results)
             if results:
                 return
 

@@ -177,3 +177,23 @@ def test_a_short_journal_write_raises_and_leaves_no_torn_line(tmp_path, monkeypa
     journal.append({"event": "finished", "job_id": "c"})
     journal.close()
     assert [e["job_id"] for e in read_journal(path)] == ["a", "c"]
+
+
+def test_jobs_submitted_or_finished_together_share_one_fsync(tmp_path, monkeypatch):
+    """Group commit: an iteration's submissions and the results that arrive together
+    are each made durable by one fsync, and all of them are in the journal."""
+    import altraj.orchestrator.journal as journal_module
+
+    store = StudyStore.create(tmp_path / "s.h5", _record())
+    fsyncs: list[int] = []
+    real_fsync = journal_module.os.fsync
+    monkeypatch.setattr(
+        journal_module.os, "fsync", lambda fd: (fsyncs.append(fd), real_fsync(fd))[1]
+    )
+    store.submitted_many([(f"j{i}", np.full(6, float(i)), 1) for i in range(5)])
+    assert len(fsyncs) == 1
+    store.finished(*(_row(i) for i in range(3)))
+    assert len(fsyncs) == 2
+    events = read_journal(tmp_path / "s.h5.journal")
+    assert [e["event"] for e in events] == ["submitted"] * 5 + ["finished"] * 3
+    store.close()

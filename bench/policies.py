@@ -44,10 +44,10 @@ def _names(text: str, what: str) -> list[str]:
 def one_study(config: Any, reference: Any) -> dict[str, Any]:
     """Run one study; the JSON-able row of the table."""
     from altraj.orchestrator.evaluator import LocalEvaluator
+    from altraj.orchestrator.reference import exact_model
     from altraj.orchestrator.study import Study
-    from altraj.worker.models.representative import evaluate_point
 
-    study = Study(config, LocalEvaluator(evaluate_point), reference=reference)
+    study = Study(config, LocalEvaluator(exact_model(config).evaluate_point), reference=reference)
     summary = study.run()
     iterations = study.record.iterations
     return {

@@ -14,6 +14,7 @@ import subprocess
 import sys
 import threading
 import time
+from typing import TYPE_CHECKING
 
 from altraj.common.errors import UserError
 from altraj.common.logs import add_logging_arguments, configure_logging
@@ -34,7 +35,9 @@ from altraj.orchestrator.commands.study import (
     summary_dict,
     writable_store,
 )
-from altraj.orchestrator.study import Study
+
+if TYPE_CHECKING:  # the loop imports scipy (~0.5 s): not for --help or a bad argument
+    from altraj.orchestrator.study import Study
 
 WORKER_STOP_S = 30.0  # how long workers get to finish their job after SIGTERM
 

@@ -9,7 +9,7 @@ import os
 import sys
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from altraj.common.errors import UserError
 from altraj.orchestrator.commands.common_args import (
@@ -18,7 +18,9 @@ from altraj.orchestrator.commands.common_args import (
     print_json,
 )
 from altraj.orchestrator.config import StudyConfig, parse_config
-from altraj.orchestrator.study import StudySummary
+
+if TYPE_CHECKING:  # the loop imports scipy (~0.5 s): not for --help or a bad argument
+    from altraj.orchestrator.study import StudySummary
 
 
 def add_study_overrides(parser: argparse.ArgumentParser) -> None:

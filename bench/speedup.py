@@ -132,8 +132,13 @@ def _row_line(row: dict[str, Any]) -> str:
         f"({row['decision_s']:.1f} s refit + trajectory), stop {row['stop_reason']}, "
         f"err h {err.get('alt_mean_pct', float('nan')):.3f}% "
         f"M {err.get('mach_mean_pct', float('nan')):.3f}%, speedup {row['speedup']:.1f}x, "
-        f"{row['over_ideal']:.2f}x the ideal {row['ideal_s']:.1f} s"
+        f"{row['over_ideal']:.2f}x the ideal {row['ideal_s']:.1f} s, "
+        f"below 0.01 % after {_seconds(row['time_to_accuracy_s'].get('0.01'))}"
     )
+
+
+def _seconds(value: float | None) -> str:
+    return "never" if value is None else f"{value:.1f} s"
 
 
 def _async_gain(rows: list[dict[str, Any]]) -> dict[str, float]:
@@ -164,7 +169,7 @@ def _print_table(out: dict[str, Any]) -> None:
     print(
         f"{'mode':10s} {'workers':>7s} {'wall s':>8s} {'calls':>6s} {'iters':>6s} "
         f"{'fit+traj s':>10s} {'err h %':>8s} {'err M %':>8s} {'speedup':>8s} "
-        f"{'ideal s':>8s} {'/ideal':>7s}"
+        f"{'ideal s':>8s} {'/ideal':>7s} {'to 0.01 %':>9s}"
     )
     for r in out["runs"]:
         err = r["error_vs_reference"] or {}
@@ -173,7 +178,8 @@ def _print_table(out: dict[str, Any]) -> None:
             f"{r['iterations']:6d} {r['decision_s']:10.1f} "
             f"{err.get('alt_mean_pct', float('nan')):8.3f} "
             f"{err.get('mach_mean_pct', float('nan')):8.3f} {r['speedup']:7.1f}x "
-            f"{r['ideal_s']:8.1f} {r['over_ideal']:6.2f}x"
+            f"{r['ideal_s']:8.1f} {r['over_ideal']:6.2f}x "
+            f"{_seconds(r['time_to_accuracy_s'].get('0.01')):>9s}"
         )
     for n, gain in out["async_over_sync"].items():
         print(f"async vs sync with {n} workers: {gain:.2f}x faster")
@@ -204,10 +210,14 @@ def _one_run(args: argparse.Namespace) -> dict[str, Any]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     procs = start_workers(n, endpoint, study_name, args.cost)
     marks: dict[str, float] = {"opened": time.perf_counter(), "decision_s": 0.0}
+    history: list[tuple[float, float]] = []  # (time, headline error [%]) per iteration
 
     def progress(event: dict[str, Any]) -> None:
         if event.get("event") == "iteration":  # refit + surrogate trajectory, on the loop
             marks["decision_s"] += event["fit_s"] + event["trajectory_s"]
+            if "alt_mean_pct" in event:
+                error = max(event["alt_mean_pct"], event["mach_mean_pct"])
+                history.append((time.perf_counter(), error))
         progress_printer(event)
 
     def ready(study: Any) -> None:
@@ -244,7 +254,24 @@ def _one_run(args: argparse.Namespace) -> dict[str, Any]:
         "iterations": summary.iterations,
         "stop_reason": summary.stop_reason,
         "error_vs_reference": summary.error_vs_reference,
+        "calls_to_accuracy": summary.calls_to_accuracy,
+        "time_to_accuracy_s": time_to_accuracy(history, marks["ready"]),
     }
+
+
+def time_to_accuracy(history: list[tuple[float, float]], start: float) -> dict[str, float | None]:
+    """Wall time [s] from ``start`` to the iteration from which the headline error
+    (max of the altitude and Mach errors, %) stays below 0.1 and 0.01 %, None if never
+    (the rule of :func:`altraj.orchestrator.core.metrics.calls_to_accuracy`, on time)."""
+    out: dict[str, float | None] = {}
+    for level in (0.1, 0.01):
+        reached = None
+        for t, error in reversed(history):
+            if error >= level:
+                break
+            reached = t - start
+        out[f"{level:g}"] = reached
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -105,3 +105,11 @@ def test_policies_bench_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert by_policy["refit"]["reoptimised"] == by_policy["refit"]["iterations"]
     assert by_policy["every_k"]["reoptimised"] < by_policy["every_k"]["iterations"]
     assert all(r["exact_calls"] <= 26 for r in doc["runs"])
+
+
+def test_time_to_accuracy_is_when_the_error_stays_below_the_level() -> None:
+    from altraj.bench.speedup import time_to_accuracy
+
+    history = [(11.0, 1.0), (12.0, 0.05), (13.0, 0.2), (14.0, 0.05), (15.0, 0.005)]
+    assert time_to_accuracy(history, 10.0) == {"0.1": 4.0, "0.01": 5.0}
+    assert time_to_accuracy(history[:3], 10.0) == {"0.1": None, "0.01": None}

@@ -63,7 +63,7 @@ from altraj.orchestrator.core.stopping import StagnationMonitor, StopDecision
 from altraj.orchestrator.core.strategies import STRATEGIES, InfillContext
 from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
 from altraj.orchestrator.core.trim import TrimError
-from altraj.orchestrator.core.updating import UPDATE_POLICIES
+from altraj.orchestrator.core.updating import UPDATE_POLICIES, UpdatePolicy
 from altraj.orchestrator.evaluator import EvaluationResult, Evaluator
 from altraj.orchestrator.store import (
     DoeRow,
@@ -182,16 +182,9 @@ class Study:
             self.metric = metric_of(reference, config)
         self.on_progress = on_progress or (lambda event: None)
         self.domain = config.domain.to_domain()
-        self.bank = GPBank(self.domain, config.surrogate, seed=config.infill.seed)
         self.strategy = STRATEGIES.get(config.infill.strategy)(config)
         self.stop_rule = make_stop_rule(config.stop)
-        self.updater = UPDATE_POLICIES.get(config.surrogate.update_policy)(config.surrogate)
-        state = self.record.extra.get("stagnation")
-        self.monitor = (
-            StagnationMonitor.from_state(state)
-            if state
-            else StagnationMonitor.from_config(config.stop)
-        )
+        self._restore_loop_state(self.record.extra)  # sets monitor, updater, bank
         self.grid = np.linspace(0.0, config.integrator.t_final_s, GRID_POINTS)
         self.band: BandResult | None = None  # the last iteration's band on self.grid
         self._start = time.perf_counter()
@@ -246,6 +239,43 @@ class Study:
             "vehicle": self.config.vehicle.to_vehicle().configurable(),  # docs/protocol.md
         }
 
+    # -- resume -------------------------------------------------------------------------
+    def _loop_state(self) -> dict[str, Any]:
+        """What the next iteration starts from besides the DoE (JSON-able): the stop
+        rule's memory, the GP bank's hyperparameters and fit counter, the update
+        policy's counters."""
+        return {
+            "stagnation": self.monitor.state_dict(),
+            "surrogate": self.bank.state_dict(),
+            "update_policy": self.updater.state_dict(),
+        }
+
+    def _restore_loop_state(self, state: dict[str, Any]) -> None:
+        """Set the monitor, the GP bank and the update policy from a :meth:`_loop_state`
+        (fresh ones when empty), so a resumed study decides as one never stopped."""
+        stagnation = state.get("stagnation")
+        self.monitor = (
+            StagnationMonitor.from_state(stagnation)
+            if stagnation
+            else StagnationMonitor.from_config(self.config.stop)
+        )
+        self.bank = GPBank(self.domain, self.config.surrogate, seed=self.config.infill.seed)
+        self.bank.load_state(state.get("surrogate") or {}, *self.record.ok_arrays())
+        self.updater: UpdatePolicy = UPDATE_POLICIES.get(self.config.surrogate.update_policy)(
+            self.config.surrogate
+        )
+        self.updater.load_state(state.get("update_policy") or {})
+
+    def _reopen_last_iteration(self) -> None:
+        """A study reopened after a stop on request or on its budget redoes its last
+        iteration when that one selected nothing (it was the stop): from the state it
+        started from, so the design continues as if the study had never stopped."""
+        before = self.record.extra.get("before_iteration")
+        if before and self.record.iterations and not self.record.iterations[-1].selected_job_ids:
+            self.record.iterations.pop()
+            self._last = self.record.iterations[-1] if self.record.iterations else None
+            self._restore_loop_state(before)
+
     # -- bookkeeping --------------------------------------------------------------------
     @property
     def calls(self) -> int:
@@ -263,22 +293,24 @@ class Study:
         prefix while the journal already holds (and the dispatcher may still run)
         ``<prefix>-00``...; reusing one would mix two points under one id.
         """
-        ids: list[str] = []
+        jobs: list[tuple[str, NDArray[np.float64], int]] = []
         taken = self.record.finished_ids | set(self._pending_items())
         k = 0
         for z in np.atleast_2d(points):
             while (job_id := f"{prefix}-{k:02d}") in taken:
                 k += 1
             k += 1
-            self._journal_submitted(job_id, z, iteration)
-            ids.append(job_id)
-        return ids
+            jobs.append((job_id, z, iteration))
+        self._journal_submitted(jobs)
+        return [job_id for job_id, _, _ in jobs]
 
-    def _journal_submitted(self, job_id: str, z: NDArray[np.float64], iteration: int) -> None:
+    def _journal_submitted(self, jobs: list[tuple[str, NDArray[np.float64], int]]) -> None:
+        """Journal (job id, z, iteration) as submitted, all with one fsync."""
         if self.store is not None:
-            self.store.submitted(job_id, z, iteration)
+            self.store.submitted_many(jobs)
         else:
-            self.record.pending[job_id] = (np.asarray(z, float), iteration)
+            for job_id, z, iteration in jobs:
+                self.record.pending[job_id] = (np.asarray(z, float), iteration)
 
     def _send(self, ids: list[str]) -> None:
         for job_id in ids:
@@ -286,27 +318,21 @@ class Study:
 
     def record_result(self, result: EvaluationResult) -> None:
         """Record a finished job (idempotent by job id; durable before it returns)."""
-        _, iteration = self.record.pending.get(result.job_id, (result.z, -1))
-        row = DoeRow(
-            job_id=result.job_id,
-            z=np.asarray(result.z, float),
-            y=None if result.y is None else np.asarray(result.y, float),
-            iteration=iteration,
-            attempt=result.attempt,
-            worker=result.worker,
-            wall_s=result.wall_s,
-            failure_class=str(result.failure_class or ""),
-            message=result.message,
-            log_tail=result.log_tail,
-        )
+        self.record_results([result])
+
+    def record_results(self, results: list[EvaluationResult]) -> None:
+        """Record finished jobs that arrived together with one journal fsync (group
+        commit; idempotent by job id; durable before it returns)."""
+        rows = [self._doe_row(result) for result in results]
         if self.store is not None:
-            new = self.store.finished(row)
-        elif row.job_id not in self.record.finished_ids:
-            self.record.doe.append(row)
-            self.record.pending.pop(row.job_id, None)
-            new = [row]
+            new = self.store.finished(*rows)
         else:
             new = []
+            for row in rows:
+                if row.job_id not in self.record.finished_ids:
+                    self.record.doe.append(row)
+                    self.record.pending.pop(row.job_id, None)
+                    new.append(row)
         for r in new:
             if not r.ok and self._failure_action(r.failure_class) == "abort":
                 self.abort(
@@ -322,12 +348,26 @@ class Study:
                 log_tail=r.log_tail[-2000:],
             )
 
+    def _doe_row(self, result: EvaluationResult) -> DoeRow:
+        _, iteration = self.record.pending.get(result.job_id, (result.z, -1))
+        return DoeRow(
+            job_id=result.job_id,
+            z=np.asarray(result.z, float),
+            y=None if result.y is None else np.asarray(result.y, float),
+            iteration=iteration,
+            attempt=result.attempt,
+            worker=result.worker,
+            wall_s=result.wall_s,
+            failure_class=str(result.failure_class or ""),
+            message=result.message,
+            log_tail=result.log_tail,
+        )
+
     def _collect_all(self) -> None:
         """Wait until every submitted job has returned (the synchronous iteration)."""
         while self.evaluator.pending():
             self._check_abort()
-            for result in self.evaluator.results(timeout=1.0):
-                self.record_result(result)
+            self.record_results(self.evaluator.results(timeout=1.0))
         self._check_abort()
 
     # -- the steps ----------------------------------------------------------------------
@@ -345,9 +385,13 @@ class Study:
         if not self.record.iterations:
             points = adapted_lhs(n, self.config.prior, self.domain, self.config.infill.seed)
             taken = self.record.finished_ids | set(self._pending_items())
-            for k, z in enumerate(points):
-                if (job_id := f"{prefix}-{k:02d}") not in taken:
-                    self._journal_submitted(job_id, z, iteration=0)
+            self._journal_submitted(
+                [
+                    (job_id, z, 0)
+                    for k, z in enumerate(points)
+                    if (job_id := f"{prefix}-{k:02d}") not in taken
+                ]
+            )
             if self.store is not None:
                 self.store.flush()
         self._resubmit_pending()
@@ -355,6 +399,7 @@ class Study:
 
     def _fit_and_fly(self) -> IterationRecord:
         Z, Y = self.record.ok_arrays()
+        self.record.extra["before_iteration"] = self._loop_state()
         t0 = time.perf_counter()
         self.updater.update(self.bank, Z, Y)
         t1 = time.perf_counter()
@@ -364,7 +409,8 @@ class Study:
         arrays = trajectory_arrays(traj, np.sqrt(np.maximum(variance, 0.0)))
         self._fly_band(traj, arrays)
         change = self.monitor.update(flight_values(traj.states_at(self.grid)))
-        self.record.extra["stagnation"] = self.monitor.state_dict()
+        arrays.attrs["reoptimised"] = self.updater.reoptimised
+        self.record.extra.update(self._loop_state())
         it = IterationRecord(
             index=len(self.record.iterations),
             trajectory=arrays,
@@ -488,7 +534,9 @@ class Study:
     def _select(self, it: IterationRecord) -> NDArray[np.float64]:
         t, z_k, variance = self._candidates(it)
         context = self._infill_context(it, z_k, variance)
-        chosen = np.asarray(self.strategy.select(context)).reshape(-1, 6)
+        k = self.config.infill.points_per_iteration
+        chosen = self.strategy.select_batch(context, k) if k else self.strategy.select(context)
+        chosen = np.asarray(chosen).reshape(-1, 6)
         if len(chosen) == 0:
             chosen = self._farthest(context)
         room = max(self.config.stop.budget - self.calls, 0)
@@ -545,6 +593,7 @@ class Study:
             self.record.stop_reason == "stopped" or self.calls < self.config.stop.budget
         ):
             self.record.stop_reason = self.record.stop_message = ""
+            self._reopen_last_iteration()
         if self.record.stop_reason:
             return self.summary()
         self.record.config_json = self.config.model_dump_json()
@@ -653,8 +702,7 @@ class Study:
         while self.evaluator.pending() and not self._stop_requested.is_set():
             self._check_abort()
             results = self.evaluator.results(timeout=1.0)
-            for result in results:
-                self.record_result(result)
+            self.record_results(results)
             if results:
                 return
 

@@ -170,7 +170,8 @@ class DispatcherStatus(BaseModel):
     rejected: int = Field(ge=0)
     duplicates: int = Field(ge=0)
     paused: bool
-    workers: list[WorkerStatus]
+    workers: list[WorkerStatus]  # at most a few hundred: see workers_live
+    workers_live: int = Field(default=0, ge=0)  # every live worker, listed or not
 
 
 class Status(Message):

@@ -24,8 +24,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
+import sys
+import threading
 import tomllib
 from pathlib import Path
+from types import FrameType
 from typing import Any, Literal
 
 import zenoh
@@ -341,6 +345,33 @@ def _check_acl(cfg: TransportConfig) -> None:
         raise ValueError("the ACL names certificate common names: the router needs --mtls")
 
 
+def exposure_warnings(cfg: TransportConfig) -> list[str]:
+    """What is unsafe in a listening configuration (docs/security.md), one line each:
+    a non-loopback listener without TLS or without authentication, user/password
+    without TLS, a password dictionary other users can read."""
+    out: list[str] = []
+    exposed = [e for e in cfg.listen if not _is_loopback(e)]
+    tls = cfg.tls is not None and any(_is_tls(e) for e in cfg.listen)
+    dictionary = None if cfg.auth is None else cfg.auth.dictionary_file
+    authenticated = dictionary is not None or (cfg.tls is not None and cfg.tls.mtls)
+    where = ", ".join(exposed)
+    if exposed and not tls:
+        out.append(f"listening on {where} without TLS: traffic (and passwords) in clear")
+    if exposed and not authenticated:
+        out.append(f"listening on {where} without authentication: anyone can take jobs")
+    if dictionary is not None and not tls:
+        out.append("--auth-dictionary over plain TCP: passwords cross the network in clear")
+    if dictionary is not None and dictionary.stat().st_mode & 0o077:
+        out.append(f"{dictionary} is readable by other users (chmod 600 it)")
+    return out
+
+
+def warn_if_exposed(cfg: TransportConfig) -> None:
+    """Print :func:`exposure_warnings` on stderr, each naming docs/security.md."""
+    for warning in exposure_warnings(cfg):
+        print(f"altraj: warning: {warning} (see docs/security.md)", file=sys.stderr, flush=True)
+
+
 def router_transport(
     listen: tuple[str, ...] = (DEFAULT_ENDPOINT,), **extra: Any
 ) -> TransportConfig:
@@ -436,6 +467,77 @@ def open_session(cfg: TransportConfig) -> zenoh.Session:
         ) from None
 
 
+def open_until(
+    cfg: TransportConfig,
+    stop: threading.Event,
+    timeout_s: float | None,
+    what: str = "the Zenoh router",
+) -> zenoh.Session | None:
+    """Open a client session, waiting up to ``timeout_s`` (None: forever) for the router,
+    unless ``stop`` is set first (a signal handler sets it): then None.
+
+    ``zenoh.open`` blocks in native code where Python runs no signal handler, so it runs
+    on a helper thread while this one waits, saying on stderr what it waits for. A router
+    that refuses this client (certificate, password) cannot be told from an absent one:
+    both end in the same one-line :class:`TransportError` when the time is up.
+    """
+    where = ", ".join(cfg.connect) or "default endpoints"
+    timeout_ms = -1 if timeout_s is None else max(1, round(timeout_s * 1000))
+    cfg = cfg.model_copy(update={"connect_timeout_ms": timeout_ms})
+    box: dict[str, Any] = {}
+
+    def opener() -> None:
+        try:
+            box["session"] = open_session(cfg)
+        except BaseException as exc:  # re-raised on the calling thread
+            box["error"] = exc
+
+    thread = threading.Thread(target=opener, name="altraj-open", daemon=True)
+    thread.start()
+    thread.join(timeout=1.0)
+    if thread.is_alive() and not stop.is_set():
+        limit = "" if timeout_s is None else f" (up to {timeout_s:g} s, --connect-timeout)"
+        print(f"altraj: waiting for {what} at {where}{limit}", file=sys.stderr, flush=True)
+    while thread.is_alive() and not stop.is_set():
+        thread.join(timeout=0.1)
+    error = box.get("error")
+    if error is not None:
+        if "Unable to connect" not in str(error):
+            raise error
+        within = "" if timeout_s is None else f" within {timeout_s:g} s"
+        raise TransportError(
+            f"no router answered at {where}{within}: is it up? (a router that refuses "
+            "this client's certificate or password looks the same: see the router's log)"
+        ) from None
+    session: zenoh.Session | None = box.get("session")
+    if session is not None and stop.is_set():
+        session.close()  # opened just as the stop came: nothing was declared yet
+        return None
+    return session
+
+
+class StopOnSignals:
+    """SIGTERM / SIGINT set :attr:`stop` (main thread only); :meth:`restore` undoes it."""
+
+    def __init__(self) -> None:
+        self.stop = threading.Event()
+        self._previous: dict[int, Any] = {}
+
+    def install(self) -> StopOnSignals:
+        if threading.current_thread() is threading.main_thread():
+            for signum in (signal.SIGTERM, signal.SIGINT):
+                self._previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def _handle(self, _signum: int, _frame: FrameType | None) -> None:
+        self.stop.set()
+
+    def restore(self) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+        self._previous.clear()
+
+
 def _short(exc: BaseException) -> str:
     """The first line of a Zenoh error, without the Rust source location."""
     text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
@@ -468,6 +570,13 @@ def add_transport_arguments(parser: argparse.ArgumentParser, *, listen: bool = F
         + ("" if listen else f"; default {DEFAULT_ENDPOINT}")
         + ")",
     )
+    if not listen:
+        group.add_argument(
+            "--connect-timeout",
+            type=float,
+            metavar="S",
+            help="give up when no router answers within S seconds (0: wait forever)",
+        )
     group.add_argument("--tls-ca", type=Path, metavar="PEM", help="root CA certificate")
     group.add_argument("--tls-cert", type=Path, metavar="PEM", help="own certificate")
     group.add_argument("--tls-key", type=Path, metavar="PEM", help="own private key")
@@ -487,6 +596,16 @@ def add_transport_arguments(parser: argparse.ArgumentParser, *, listen: bool = F
             help="access control: which users / certificate names are workers, monitors, "
             "operators (docs/security.md); everything else is denied",
         )
+
+
+def connect_timeout_from_args(args: argparse.Namespace, default: float | None) -> float | None:
+    """``--connect-timeout`` in seconds (None: wait forever), ``default`` if not given."""
+    value = getattr(args, "connect_timeout", None)
+    if value is None:
+        return default
+    if not value >= 0:
+        raise TransportError(f"--connect-timeout must be >= 0 seconds, got {value}")
+    return None if value == 0 else float(value)
 
 
 def transport_from_args(

@@ -163,7 +163,7 @@ class InfillConfig(_Section):
     strategy: Literal["gp", "random", "none"] = "gp"
     mode: Literal["sync", "async"] = "sync"
     initial_points: int = Field(20, ge=2)
-    seed: int = 0
+    seed: int = Field(0, ge=0)
 
 
 FailureAction = Literal["drop", "abort"]

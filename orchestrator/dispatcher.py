@@ -8,13 +8,26 @@ Delivery is at-least-once execution, exactly-once recording (docs/protocol.md):
 * results come back by a get on ``altraj/<study>/results``, answered with an
   :class:`~altraj.common.messages.Ack` only after ``record(result)`` returned, i.e. once
   the caller's store made it durable; the ack may carry the worker's next job;
-* a lease ends at the ack, when the worker's liveliness token disappears, when
-  the worker asks for work again, or when the job's deadline passes; the job is
-  then re-queued, up to ``max_attempts`` leases, then reported as failed;
-* a result is recorded once per job id: a second one is a ``duplicate``; one
-  from a worker whose lease this dispatcher ended is ``rejected`` (stale). A
-  lease issued by a previous orchestrator (another epoch) is honoured for a job
-  that is still open, so results survive an orchestrator restart.
+* only a live, registered worker (its liveliness token is seen) gets a lease: a
+  pull from anyone else is held briefly (the token may be on its way), then
+  answered NoJob; a lease is an unguessable token bound to the worker that pulled
+  it, handed to ``on_lease`` (the store journals it) before the job goes out;
+* a lease ends at the ack, when the worker asks for work again, or when the job's
+  deadline passes; the job is then re-queued, up to ``max_attempts`` leases, then
+  reported as failed. A worker whose token disappears (a crash, or only the link:
+  a router restart) keeps its lease for ``reconnect_grace_s``: back in time, it
+  goes on; if not, the job is re-queued;
+* a result is recorded once per job id: a second one is a ``duplicate``. A result
+  is accepted only under a lease issued for that job to that worker (by this
+  dispatcher or, journaled, by a previous one); anything else is ``rejected``. A
+  result under a lease that ended (the link dropped, the deadline passed) is still
+  accepted while the job is open;
+* after a restart, a resumed job whose last lease went to a worker that is still
+  alive is left to that worker (its result is on its way) instead of being handed
+  out again; it is re-queued, without using an attempt, if that worker is not seen
+  within ``reconnect_grace_s`` or asks for other work;
+* :meth:`Dispatcher.stop_leasing` (a ``stop`` command, a signal): no lease is given
+  from that instant; the running jobs still report.
 
 Threads: pulls and results are handled on the Python threads that zenoh-python
 runs the jobs and results queryables' callbacks on (never the Zenoh network
@@ -38,7 +51,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
@@ -71,9 +84,12 @@ from altraj.worker.adapters.base import FailureClass
 log = logging.getLogger("altraj.dispatcher")
 
 RecordFn = Callable[[EvaluationResult], None]
+LeaseFn = Callable[[str, str, str], None]  # (job id, lease token, worker id)
 StatusFn = Callable[[], Mapping[str, Any]]
 ControlFn = Callable[[], None]
 _TICK_S = 0.05  # how often held pulls and lease deadlines are checked
+MAX_UNREGISTERED = 256  # pulls of unregistered clients held at once; beyond, refused at once
+MAX_STATUS_WORKERS = 200  # workers listed in a status reply (all are counted)
 
 
 class DispatcherError(UserError, RuntimeError):
@@ -87,17 +103,22 @@ class DispatcherConfig:
     ``lease_s``: a job's deadline after it is handed out [s] (alive is not progress);
     ``max_attempts``: leases per job (lost leases and transient failures count)
     before the job is reported failed; ``hold_s``: how long a pull waits for a job
-    before the NoJob answer [s]; ``retry_after_s``: the pause a NoJob asks for [s].
+    before the NoJob answer [s]; ``retry_after_s``: the pause a NoJob asks for [s];
+    ``reconnect_grace_s``: how long a worker whose token disappeared keeps its lease,
+    and how long a resumed job waits for the live worker of its last lease [s].
     """
 
     lease_s: float = 600.0
     max_attempts: int = 3
     hold_s: float = 1.0
     retry_after_s: float = 0.0
+    reconnect_grace_s: float = 10.0
 
     def __post_init__(self) -> None:
         if self.lease_s <= 0 or self.hold_s < 0 or self.retry_after_s < 0:
             raise ValueError("lease_s must be > 0, hold_s and retry_after_s >= 0")
+        if self.reconnect_grace_s < 0:
+            raise ValueError("reconnect_grace_s must be >= 0")
         if self.max_attempts < 1:
             raise ValueError("max_attempts must be at least 1")
 
@@ -118,6 +139,8 @@ class _Job:
     lease_id: str | None = None
     worker_id: str | None = None
     deadline: float = 0.0
+    leases: dict[str, str] = field(default_factory=dict)  # every lease issued: token -> worker
+    orphaned_at: float | None = None  # its worker's token disappeared at (monotonic s)
 
 
 @dataclass
@@ -175,6 +198,7 @@ class Dispatcher:
         status: StatusFn | None = None,
         on_control: Mapping[str, ControlFn] | None = None,
         config: DispatcherConfig | None = None,
+        on_lease: LeaseFn | None = None,
     ) -> None:
         self.keys = StudyKeys(study)
         self.config = config or DispatcherConfig()
@@ -182,8 +206,9 @@ class Dispatcher:
         self._record = record
         self._status = status
         self._on_control = dict(on_control or {})
+        self._on_lease = on_lease
         self._epoch = secrets.token_hex(4)
-        self._lease_seq = 0
+        self._started_at = 0.0
         self._lock = threading.Lock()  # the data below; held briefly, never while replying
         self._serve = threading.RLock()  # serialises the handlers; taken before _lock
         self._events: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
@@ -192,9 +217,11 @@ class Dispatcher:
         self._queue: deque[str] = deque()
         self._running: dict[str, _Job] = {}  # job id -> job, for the jobs under a lease
         self._held: deque[_Held] = deque()
+        self._unregistered: deque[_Held] = deque()  # pulls waiting for their token
         self._live: dict[str, dict[str, Any]] = {}
-        self._departed: set[str] = set()
+        self._adopted: dict[str, _Job] = {}  # resumed jobs left to their last lease's worker
         self._paused = False
+        self._stopping = False
         self._counters = _Counters()
         self._progress_seq = 0
         self.rejections: deque[Rejection] = deque(maxlen=1000)
@@ -213,6 +240,7 @@ class Dispatcher:
         keys, s = self.keys, self._session
         if any(r.ok is not None for r in s.liveliness().get(keys.orchestrator, timeout=1.0)):
             raise DispatcherError(f"another orchestrator already serves study {keys.study!r}")
+        self._started_at = time.monotonic()
         self._thread = threading.Thread(target=self._run, name="altraj-dispatcher", daemon=True)
         self._thread.start()
         self._publisher = s.declare_publisher(keys.progress)
@@ -250,15 +278,26 @@ class Dispatcher:
 
     # -- the caller's side ---------------------------------------------------------
 
-    def submit(self, job_id: str, z: NDArray[np.float64] | Iterable[float]) -> None:
-        """Queue one evaluation of z (6,) under a unique job id."""
+    def submit(
+        self,
+        job_id: str,
+        z: NDArray[np.float64] | Iterable[float],
+        leases: Mapping[str, str] | None = None,
+    ) -> None:
+        """Queue one evaluation of z (6,) under a unique job id. ``leases`` (token ->
+        worker id, in issue order): the journaled leases of a resumed job; their results
+        are accepted, and the job is left to the worker of the last one while it lives."""
         job = _Job(job_id, tuple(float(v) for v in np.asarray(z, dtype=float).reshape(-1)))
         Job(job_id=job_id, z=job.z, attempt=1, lease_id="check", lease_s=1.0)  # validates
+        job.leases = dict(leases or {})
         with self._lock:
             if job_id in self._jobs:
                 raise ValueError(f"job id {job_id!r} was already submitted")
             self._jobs[job_id] = job
-            self._queue.append(job_id)
+            if job.leases and self._thread is None:
+                self._adopt_locked(job)
+            else:
+                self._queue.append(job_id)
             wake = bool(self._held)
         if wake:
             self._events.put(("wake", None))
@@ -279,6 +318,33 @@ class Dispatcher:
             except queue.Empty:
                 return out
 
+    def _adopt_locked(self, job: _Job) -> None:
+        """Leave a resumed job to the worker of its last lease (caller holds ``_lock``):
+        it is running there, or its result is on its way; see :meth:`_check_adopted`."""
+        lease_id, worker_id = list(job.leases.items())[-1]
+        for other in self._adopted.values():  # a worker holds one job: its newest lease
+            if other.worker_id == worker_id:
+                self._running.pop(other.job_id, None)
+                self._adopted.pop(other.job_id)
+                other.state, other.lease_id, other.worker_id = JobState.QUEUED, None, None
+                self._queue.append(other.job_id)
+                break
+        job.state, job.lease_id, job.worker_id = JobState.RUNNING, lease_id, worker_id
+        job.deadline = time.monotonic() + self.config.lease_s
+        self._running[job.job_id] = job
+        self._adopted[job.job_id] = job
+
+    def stop_leasing(self) -> None:
+        """No lease from now on (a stop): held pulls are answered, running jobs report."""
+        with self._lock:
+            self._stopping = True
+        self._events.put(("wake", None))
+
+    def running_count(self) -> int:
+        """Jobs under a lease (including resumed ones left to their worker)."""
+        with self._lock:
+            return len(self._running)
+
     def queued_count(self) -> int:
         """Jobs waiting for a worker."""
         with self._lock:
@@ -294,9 +360,10 @@ class Dispatcher:
         """Job and worker counters now."""
         with self._lock:
             running = {j.worker_id: j.job_id for j in self._running.values()}
+            live = sorted(self._live.items())
             workers = [
                 WorkerStatus(worker_id=w, job_id=running.get(w), capabilities=caps)
-                for w, caps in sorted(self._live.items())
+                for w, caps in live[:MAX_STATUS_WORKERS]  # the reply stays under its cap
             ]
             c = self._counters
             return DispatcherStatus(
@@ -309,6 +376,7 @@ class Dispatcher:
                 duplicates=c.duplicates,
                 paused=self._paused,
                 workers=workers,
+                workers_live=len(live),
             )
 
     def publish_progress(self, event: Mapping[str, Any]) -> None:
@@ -391,7 +459,8 @@ class Dispatcher:
     def _drain_on_stop(self) -> None:
         stopping = NoJob(retry_after_s=1.0, reason="orchestrator stopping").encode()
         with self._lock:
-            held_pulls, self._held = list(self._held), deque()
+            held_pulls = [*self._held, *self._unregistered]
+            self._held, self._unregistered = deque(), deque()
         for held in held_pulls:
             try:
                 held.query.reply(self.keys.jobs, stopping)
@@ -415,11 +484,19 @@ class Dispatcher:
             log.warning("bad job request: %s", exc.reason)
             query.reply_err(exc.reason.encode())
             return False
+        expires = time.monotonic() + self.config.hold_s
+        with self._lock:
+            registered = request.worker_id in self._live
+            if not registered and len(self._unregistered) < MAX_UNREGISTERED:
+                self._unregistered.append(_Held(query, request.worker_id, expires))
+                return True  # its token may be on its way (_on_alive): wait for it
+        if not registered:
+            query.reply(self.keys.jobs, _NOT_REGISTERED)
+            return False
         self._worker_is_idle(request.worker_id, request.capabilities)
         with self._lock:
             job = None if self._held else self._lease_locked(request.worker_id)
             if job is None:
-                expires = time.monotonic() + self.config.hold_s
                 self._held.append(_Held(query, request.worker_id, expires))
         if job is not None:
             self._send_job(query, job)
@@ -430,14 +507,17 @@ class Dispatcher:
     def _worker_is_idle(self, worker_id: str, capabilities: Mapping[str, Any]) -> None:
         """A worker asks for work: it holds no job, so any lease it has is orphaned."""
         with self._lock:
-            if worker_id in self._live or worker_id not in self._departed:
+            if worker_id in self._live:  # only its liveliness token registers a worker
                 self._live[worker_id] = dict(capabilities)
             orphans = [j for j in self._running.values() if j.worker_id == worker_id]
             stale = self._take_held_of(worker_id)
         for held in stale:  # a pull that the worker gave up waiting for
             held.query.drop()
         for job in orphans:
-            self._lease_lost(job, f"worker {worker_id} asked for work while holding it")
+            if self._adopted.pop(job.job_id, None) is not None:  # it never held it
+                self._requeue(job, f"worker {worker_id} of its last lease asked for other work")
+            else:
+                self._lease_lost(job, f"worker {worker_id} asked for work while holding it")
 
     def _take_held_of(self, worker_id: str) -> list[_Held]:
         """Remove and return the held pulls of one worker (caller holds ``_lock``)."""
@@ -475,15 +555,26 @@ class Dispatcher:
 
     def _lease_locked(self, worker_id: str) -> _Job | None:
         """Pop the next queued job and lease it to ``worker_id`` (caller holds ``_lock``)."""
-        if not self._queue or self._paused:
+        if not self._queue or self._paused or self._stopping or worker_id not in self._live:
             return None
         job = self._jobs[self._queue.popleft()]
-        self._lease_seq += 1
+        lease_id = secrets.token_hex(16)  # unguessable: a result must quote it
+        if self._on_lease is not None:
+            try:
+                self._on_lease(job.job_id, lease_id, worker_id)  # journaled before it goes out
+            except Exception as exc:
+                self._queue.appendleft(job.job_id)
+                log.error(
+                    "job %s: could not journal its lease, not handed out: %s", job.job_id, exc
+                )
+                return None
         job.state = JobState.RUNNING
         self._running[job.job_id] = job
-        job.lease_id = f"{self._epoch}.{self._lease_seq}"
+        job.lease_id = lease_id
+        job.leases[lease_id] = worker_id
         job.worker_id = worker_id
         job.deadline = time.monotonic() + self.config.lease_s
+        job.orphaned_at = None
         return job
 
     def _job_message(self, job: _Job) -> Job:
@@ -498,42 +589,74 @@ class Dispatcher:
 
     def _expire(self, now: float) -> None:
         """Answer pulls held too long with NoJob; end the leases whose deadline passed."""
+        grace = self.config.reconnect_grace_s
         with self._lock:
             expired = []
-            while self._held and self._held[0].expires <= now:
+            while self._held and (self._held[0].expires <= now or self._stopping):
                 expired.append(self._held.popleft())
+            strangers = []
+            while self._unregistered and self._unregistered[0].expires <= now:
+                strangers.append(self._unregistered.popleft())
             late = [j for j in self._running.values() if j.deadline <= now]
+            gone = [
+                j
+                for j in self._running.values()
+                if j.orphaned_at is not None and j.orphaned_at + grace <= now and j.deadline > now
+            ]
+            unseen = []
+            if now >= self._started_at + grace:
+                unseen = [j for j in self._adopted.values() if j.worker_id not in self._live]
+                for job in unseen:
+                    self._adopted.pop(job.job_id)
         if expired:
-            reason = "paused" if self._paused else "queue empty"
+            reason = "orchestrator stopping" if self._stopping else None
+            reason = reason or ("paused" if self._paused else "queue empty")
             no_job = NoJob(
                 retry_after_s=self.config.retry_after_s, paused=self._paused, reason=reason
             ).encode()
         for held in expired:
             held.query.reply(self.keys.jobs, no_job)
             held.query.drop()
+        for held in strangers:
+            held.query.reply(self.keys.jobs, _NOT_REGISTERED)
+            held.query.drop()
         for job in late:
             self._lease_lost(
                 job, f"deadline of {self.config.lease_s:g} s passed on {job.worker_id}"
             )
+        for job in gone:
+            self._lease_lost(job, f"worker {job.worker_id} disappeared (not back in {grace:g} s)")
+        for job in unseen:
+            self._requeue(job, f"worker {job.worker_id} of its last lease is not seen")
 
     def _on_alive(self, worker_id: str) -> None:
         with self._lock:
-            self._departed.discard(worker_id)
             self._live.setdefault(worker_id, {})
+            for job in self._running.values():
+                if job.worker_id == worker_id:
+                    job.orphaned_at = None  # back (the link had dropped): the lease goes on
+            waiting = [h for h in self._unregistered if h.worker_id == worker_id]
+            for held in waiting:
+                self._unregistered.remove(held)
         self.publish_progress({"event": "worker", "worker_id": worker_id, "state": "alive"})
+        for held in waiting:  # its pull came before its token: serve it now
+            if not self._on_pull(held.query):
+                held.query.drop()
         self._serve_held()
 
     def _on_gone(self, worker_id: str) -> None:
+        """A token disappeared: a crash, or only the link (a router restart). The worker's
+        pulls are dropped; its lease waits ``reconnect_grace_s`` for it (:meth:`_expire`)."""
+        now = time.monotonic()
         with self._lock:
             self._live.pop(worker_id, None)
-            self._departed.add(worker_id)
-            lost = [j for j in self._running.values() if j.worker_id == worker_id]
+            for job in self._running.values():
+                if job.worker_id == worker_id and job.orphaned_at is None:
+                    job.orphaned_at = now
             gone_pulls = self._take_held_of(worker_id)
         for held in gone_pulls:
             held.query.drop()
         self.publish_progress({"event": "worker", "worker_id": worker_id, "state": "gone"})
-        for job in lost:
-            self._lease_lost(job, f"worker {worker_id} disappeared")
 
     def _lease_lost(self, job: _Job, reason: str) -> None:
         """End the current lease of a running job: re-queue it, or fail it when out of attempts."""
@@ -543,10 +666,18 @@ class Dispatcher:
             return
         with self._lock:
             job.attempt += 1
+        self._requeue(job, reason)
+
+    def _requeue(self, job: _Job, reason: str) -> None:
+        """Put a running job back at the head of the queue (its leases stay valid)."""
+        with self._lock:
             job.state, job.lease_id, job.worker_id = JobState.QUEUED, None, None
+            job.orphaned_at = None
             self._running.pop(job.job_id, None)
+            self._adopted.pop(job.job_id, None)
             self._queue.appendleft(job.job_id)
             self._counters.requeued += 1
+        log.info("job %s re-queued: %s", job.job_id, reason)
         self._job_event(job, "requeued", reason=reason)
         self._serve_held()
 
@@ -572,6 +703,7 @@ class Dispatcher:
                 self._queue.remove(job.job_id)  # never hand it out again
             job.state = JobState.DONE if result.ok else JobState.FAILED
             self._running.pop(job.job_id, None)
+            self._adopted.pop(job.job_id, None)
             job.lease_id = None
             if result.ok:
                 self._counters.done += 1
@@ -623,11 +755,9 @@ class Dispatcher:
                 return _Verdict("duplicate", f"job already {job.state.value}")
             if result.z != job.z:
                 return _Verdict("rejected", "z does not match the job's input")
+            if job.leases.get(result.lease_id) != result.worker_id:
+                return _Verdict("rejected", "no such lease of this job for this worker")
             current = job.lease_id == result.lease_id and job.worker_id == result.worker_id
-            foreign = not result.lease_id.startswith(f"{self._epoch}.")
-            if not (current or foreign):
-                holder = f"held by {job.worker_id}" if job.worker_id else "re-queued"
-                return _Verdict("rejected", f"stale lease {result.lease_id} (job {holder})")
             failure = result.failure
             retry = job.attempt < self.config.max_attempts
             if failure is not None and failure.failure_class is FailureClass.TRANSIENT and retry:
@@ -675,6 +805,7 @@ class Dispatcher:
         with self._lock:
             if control.command in ("pause", "resume"):
                 self._paused = control.command == "pause"
+            self._stopping = self._stopping or control.command == "stop"
         ok, message = True, ""
         callback = self._on_control.get(control.command)
         if callback is not None:
@@ -700,6 +831,11 @@ class Dispatcher:
                 **extra,
             }
         )
+
+
+_NOT_REGISTERED = NoJob(
+    retry_after_s=1.0, reason="not a registered worker: declare the liveliness token first"
+).encode()
 
 
 def _payload(query: zenoh.Query) -> bytes | None:

@@ -4,7 +4,11 @@ One JSON object per line. ``submitted`` events record a job before it is sent to
 a worker; ``finished`` events record its outcome and are on disk (written and
 ``fsync``'d) before :meth:`Journal.append` returns, which is what lets a worker's
 result be acknowledged. A SIGKILL at any instruction leaves, at worst, a torn last
-line, which :func:`read_journal` drops (that event was never acknowledged).
+line, which :func:`read_journal` drops (that event was never acknowledged). A
+damaged line anywhere else is not a kill's doing (a disk or an editor's): with
+``strict=True`` (how a study is resumed) it stops the read with a
+:class:`JournalError` naming the line, so an acknowledged result is never dropped
+silently.
 
 Dakota's restart file is the model: the journal alone lets a study resume
 without re-running any finished evaluation.
@@ -16,6 +20,12 @@ import json
 import os
 from pathlib import Path
 from typing import Any
+
+from altraj.common.errors import UserError
+
+
+class JournalError(UserError):
+    """A journal line other than a torn last one is damaged (the message names it)."""
 
 
 class Journal:
@@ -68,17 +78,28 @@ class Journal:
             self._fd = -1
 
 
-def read_journal(path: str | Path) -> list[dict[str, Any]]:
-    """All complete events of a journal (a torn or corrupt line is skipped)."""
+def read_journal(path: str | Path, *, strict: bool = False) -> list[dict[str, Any]]:
+    """All complete events of a journal. A torn last line is skipped; any other damaged
+    line is skipped too, unless ``strict``: then it raises :class:`JournalError` naming
+    the line (the events' order is then the lines' order: event ``k`` is line ``k + 1``)."""
     path = Path(path)
     if not path.exists():
         return []
+    data = path.read_bytes()
+    lines = data.splitlines()
+    torn_last = not data.endswith(b"\n")
     events = []
-    for line in path.read_bytes().splitlines():
+    for number, line in enumerate(lines, start=1):
         try:
             event = json.loads(line)
         except (json.JSONDecodeError, UnicodeDecodeError):
-            continue
+            event = None
         if isinstance(event, dict) and "event" in event:
             events.append(event)
+        elif strict and not (torn_last and number == len(lines)):
+            raise JournalError(
+                f"{path} line {number} is damaged ({line[:60]!r}...): it may hold an "
+                "acknowledged result; repair or delete that line, then resume again "
+                "(nothing was changed)"
+            )
     return events

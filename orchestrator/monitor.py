@@ -12,20 +12,26 @@ from __future__ import annotations
 import argparse
 import json
 import queue
-import signal
 import sys
+import threading
 import time
 from collections import deque
-from types import FrameType
 from typing import Any
 
 import zenoh
 
 from altraj.common.keys import StudyKeys
 from altraj.common.messages import MessageError, Progress, Status, decode
-from altraj.common.session import add_transport_arguments, open_session, transport_from_args
+from altraj.common.session import (
+    StopOnSignals,
+    add_transport_arguments,
+    connect_timeout_from_args,
+    open_until,
+    transport_from_args,
+)
 
 STATUS_TIMEOUT_S = 2.0
+CONNECT_TIMEOUT_S = 10.0  # default --connect-timeout: a monitor is interactive
 RATE_WINDOW_S = 300.0  # calls per minute over the last five minutes
 
 
@@ -114,13 +120,26 @@ def run(args: argparse.Namespace) -> int:
     """``altraj monitor``: returns 0 on a clean exit, 1 if ``--once`` found no orchestrator."""
     keys = StudyKeys(args.study)
     events: queue.SimpleQueue[bytes] = queue.SimpleQueue()
-    stop = {"flag": False}
+    transport = transport_from_args(args, mode="client")
+    timeout = connect_timeout_from_args(args, CONNECT_TIMEOUT_S)
+    signals = StopOnSignals().install()
+    try:
+        session = open_until(transport, signals.stop, timeout)
+        if session is None:
+            return 130  # stopped while waiting for the router
+        return _watch(args, keys, session, events, signals.stop)
+    finally:
+        signals.restore()
 
-    def on_signal(_signum: int, _frame: FrameType | None) -> None:
-        stop["flag"] = True
 
-    previous = signal.signal(signal.SIGTERM, on_signal)
-    session = open_session(transport_from_args(args, mode="client"))
+def _watch(
+    args: argparse.Namespace,
+    keys: StudyKeys,
+    session: zenoh.Session,
+    events: queue.SimpleQueue[bytes],
+    stop: threading.Event,
+) -> int:
+    """Show the study's status and progress until stopped (or once)."""
     subscriber = session.declare_subscriber(
         keys.progress, lambda s: events.put(s.payload.to_bytes())
     )
@@ -131,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
             _emit(args, view, status)
             return 0 if status is not None else 1
         next_status = 0.0
-        while not stop["flag"]:
+        while not stop.is_set():
             if time.monotonic() >= next_status:
                 _emit(args, view, query_status(session, keys))
                 next_status = time.monotonic() + args.every
@@ -145,12 +164,9 @@ def run(args: argparse.Namespace) -> int:
             _emit(args, view, event)
             if event.event == "finished":
                 break
-    except KeyboardInterrupt:
-        pass
     finally:
         subscriber.undeclare()
         session.close()
-        signal.signal(signal.SIGTERM, previous)
     return 0
 
 

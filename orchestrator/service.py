@@ -62,6 +62,7 @@ def serve_study(
             status=lambda: holder["study"].status(),
             on_control={"stop": lambda: holder["study"].request_stop()},
             config=dispatcher_config,
+            on_lease=store.leased,
         )
         evaluator = ZenohEvaluator(dispatcher, queue_allowance=queue_allowance)
         stack.callback(evaluator.close)
@@ -73,8 +74,8 @@ def serve_study(
 
         study = Study(config, evaluator, store=store, reference=reference, on_progress=publish)
         holder["study"] = study
-        for job_id, (z, _) in store.record.pending.items():
-            evaluator.submit(job_id, z)  # resume: same ids, before the workers pull
+        for job_id, (z, _) in store.record.pending.items():  # resume: same ids and leases,
+            evaluator.submit(job_id, z, store.record.leases.get(job_id))  # before any pull
         dispatcher.start()
         _stop_on_signals(study)
         if on_ready is not None:

@@ -22,6 +22,9 @@ evaluation since. :func:`load_study` merges the two.
 
 from __future__ import annotations
 
+import atexit
+import fcntl
+import io
 import json
 import os
 import threading
@@ -36,7 +39,7 @@ from numpy.typing import NDArray
 
 from altraj.common.domain import N_Y, N_Z
 from altraj.common.errors import UserError
-from altraj.orchestrator.journal import Journal, read_journal
+from altraj.orchestrator.journal import Journal, JournalError, read_journal
 
 STORE_FORMAT = "altraj-study-1"
 _STR = h5py.string_dtype()
@@ -141,6 +144,8 @@ class StudyRecord:
     stop_message: str = ""
     reference: TrajectoryArrays | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    # job id -> {lease token: worker id} of the pending jobs' leases (journal only)
+    leases: dict[str, dict[str, str]] = field(default_factory=dict)
 
     def ok_arrays(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(Z, Y) of the successful evaluations, the GP training set."""
@@ -232,10 +237,35 @@ def _read_doe(group: h5py.Group) -> list[DoeRow]:
 
 
 def write_snapshot(path: str | Path, record: StudyRecord) -> None:
-    """Write the whole study to ``path`` atomically (temporary file, fsync, rename)."""
+    """Write the whole study to ``path`` atomically (temporary file, fsync, rename).
+
+    A failure (disk full, quota, permissions) removes the temporary file, leaves the
+    previous snapshot as it was and raises :class:`StoreError` in one line (the journal
+    still holds every result: nothing is lost)."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    with h5py.File(tmp, "w") as f:
+    try:
+        _write_snapshot_file(tmp, record)
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise StoreError(
+            f"cannot write the snapshot {path}: {exc.strerror or exc}; the previous "
+            "snapshot and the journal are intact (--resume recovers every result)"
+        ) from None
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def _write_snapshot_file(tmp: Path, record: StudyRecord) -> None:
+    """The snapshot's content into ``tmp``, fsync'd. HDF5 writes into memory first and
+    the bytes go to disk with plain writes: a full disk is then an ``OSError`` here,
+    not a failure inside the HDF5 library (which crashes the process on close)."""
+    buffer = io.BytesIO()
+    with h5py.File(buffer, "w") as f:
         f.attrs.update(
             {
                 "format": STORE_FORMAT,
@@ -269,14 +299,10 @@ def write_snapshot(path: str | Path, record: StudyRecord) -> None:
             stop.attrs.update({"reason": record.stop_reason, "message": record.stop_message})
         if record.reference is not None:
             write_trajectory(f.create_group("reference"), record.reference)
-    with open(tmp, "rb") as fh:
+    with open(tmp, "wb") as fh:
+        fh.write(buffer.getbuffer())
+        fh.flush()
         os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
 
 
 def read_snapshot(path: str | Path) -> StudyRecord:
@@ -333,17 +359,86 @@ def load_study(path: str | Path) -> StudyRecord:
     record = read_snapshot(path)
     done = record.finished_ids
     submitted: dict[str, tuple[NDArray[np.float64], int]] = {}
-    for event in read_journal(journal_path(path)):
-        if event["event"] == "submitted":
-            submitted[str(event["job_id"])] = (
-                np.asarray(event["z"], float),
-                int(event["iteration"]),
-            )
-        elif event["event"] == "finished" and event["job_id"] not in done:
-            record.doe.append(DoeRow.from_event(event))
-            done.add(str(event["job_id"]))
+    leases: dict[str, dict[str, str]] = {}
+    journal = journal_path(path)
+    for number, event in enumerate(read_journal(journal, strict=True), start=1):
+        try:
+            kind, job_id = event["event"], str(event["job_id"])
+            if kind == "submitted":
+                z = np.asarray(event["z"], float).reshape(N_Z)
+                submitted[job_id] = (z, int(event["iteration"]))
+            elif kind == "leased":
+                leases.setdefault(job_id, {})[str(event["lease_id"])] = str(event["worker_id"])
+            elif kind == "finished" and job_id not in done:
+                row = DoeRow.from_event(event)
+                row.z = row.z.reshape(N_Z)
+                if row.y is not None:
+                    row.y = row.y.reshape(N_Y)
+                record.doe.append(row)
+                done.add(job_id)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise JournalError(
+                f"{journal} line {number} is damaged ({type(exc).__name__}: {exc}): it may "
+                "hold an acknowledged result; repair or delete that line, then resume again "
+                "(nothing was changed)"
+            ) from None
     record.pending = {k: v for k, v in submitted.items() if k not in done}
+    record.leases = {k: v for k, v in leases.items() if k in record.pending}
     return record
+
+
+def lock_path(path: str | Path) -> Path:
+    """The lock file next to a store (``<store>.lock``)."""
+    path = Path(path)
+    return path.with_name(path.name + ".lock")
+
+
+class StoreLock:
+    """An exclusive OS lock (``fcntl.flock``) on ``<store>.lock``: one process per store.
+
+    Taken without waiting: a store in use raises :class:`StoreError` at once. The
+    kernel releases it when the process dies (even by SIGKILL), so a crash never leaves
+    a store locked. :meth:`release` deletes the lock file while still holding the lock;
+    :meth:`acquire` re-checks that the file it locked is still the one on disk.
+    """
+
+    def __init__(self, store: str | Path) -> None:
+        self.path = lock_path(store)
+        self._fd = -1
+
+    def acquire(self) -> StoreLock:
+        while True:
+            try:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as exc:
+                raise StoreError(f"cannot lock the store: {self.path}: {exc.strerror}") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+                os.close(fd)
+                raise StoreError(
+                    f"{self.path.with_suffix('')} is in use by another process (pid {holder}, "
+                    f"lock {self.path}): one orchestrator per store"
+                ) from None
+            try:
+                same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)  # released and deleted by its owner meanwhile: lock the new one
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._fd = fd
+        atexit.register(self.release)  # whatever ends the process short of a SIGKILL
+        return self
+
+    def release(self) -> None:
+        if self._fd >= 0:
+            self.path.unlink(missing_ok=True)
+            os.close(self._fd)
+            self._fd = -1
 
 
 class StudyStore:
@@ -352,23 +447,50 @@ class StudyStore:
     Thread-safe: a dispatcher thread may record results while the loop flushes.
     """
 
-    def __init__(self, path: str | Path, record: StudyRecord) -> None:
+    def __init__(
+        self, path: str | Path, record: StudyRecord, os_lock: StoreLock | None = None
+    ) -> None:
         self.path = Path(path)
         self.record = record
+        self.os_lock = os_lock  # held until close(): no second process on this store
         self.journal = Journal(journal_path(self.path))
         self.lock = threading.RLock()  # also taken by readers on other threads
 
     @classmethod
     def create(cls, path: str | Path, record: StudyRecord) -> StudyStore:
+        """A new store (locked); a failure leaves no file behind and says why in one line."""
         path = Path(path)
-        journal_path(path).unlink(missing_ok=True)
-        store = cls(path, record)
-        store.flush()
+        if not path.parent.is_dir():
+            raise StoreError(f"cannot create the store {path}: no such directory {path.parent}")
+        os_lock = StoreLock(path).acquire()
+        try:
+            journal_path(path).unlink(missing_ok=True)
+            store = cls(path, record, os_lock)
+            store.flush()
+        except (OSError, StoreError) as exc:
+            journal_path(path).unlink(missing_ok=True)
+            os_lock.release()
+            reason = exc if isinstance(exc, StoreError) else exc.strerror
+            raise StoreError(f"cannot create the store {path}: {reason}") from None
         return store
 
     @classmethod
     def resume(cls, path: str | Path) -> StudyStore:
-        return cls(path, load_study(path))
+        """The store at ``path`` (locked), its journal merged."""
+        os_lock = StoreLock(path).acquire()
+        try:
+            return cls(path, load_study(path), os_lock)
+        except BaseException:
+            os_lock.release()
+            raise
+
+    def leased(self, job_id: str, lease_id: str, worker_id: str) -> None:
+        """Journal a lease (so that, after a restart, its result is still recognised)."""
+        with self.lock:
+            self.record.leases.setdefault(job_id, {})[lease_id] = worker_id
+            self.journal.append(
+                {"event": "leased", "job_id": job_id, "lease_id": lease_id, "worker_id": worker_id}
+            )
 
     def submitted(self, job_id: str, z: NDArray[np.float64], iteration: int) -> None:
         with self.lock:
@@ -399,6 +521,7 @@ class StudyStore:
             for row in new:
                 self.record.doe.append(row)
                 self.record.pending.pop(row.job_id, None)
+                self.record.leases.pop(row.job_id, None)
             return new
 
     def flush(self) -> None:
@@ -407,5 +530,9 @@ class StudyStore:
 
     def close(self) -> None:
         with self.lock:
-            self.flush()
-            self.journal.close()
+            try:
+                self.flush()
+            finally:
+                self.journal.close()
+                if self.os_lock is not None:
+                    self.os_lock.release()

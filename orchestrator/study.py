@@ -60,6 +60,10 @@ TRIM_SWEEP = 5  # elevator settings offered for infill where the surrogate canno
 ProgressSink = Callable[[dict[str, Any]], None]
 
 
+class _StopNow(Exception):
+    """Raised inside the loop when a stop was requested and nothing runs any more."""
+
+
 class StudyAborted(UserError):
     """The study cannot go on (e.g. every worker is gone); the store keeps what is done."""
 
@@ -145,8 +149,17 @@ class Study:
 
     # -- control and status (called from other threads) ---------------------------------
     def request_stop(self) -> None:
-        """Stop after the current step; jobs in flight are still collected."""
+        """Stop now: no job is handed out any more; the jobs running are still collected,
+        the queued ones stay pending in the store (``--resume`` sends them again)."""
         self._stop_requested.set()
+        stop_leasing = getattr(self.evaluator, "stop_leasing", None)
+        if stop_leasing is not None:
+            stop_leasing()
+
+    def _stopped_with_nothing_running(self) -> bool:
+        """A stop was requested and no job is running any more (queued ones never start)."""
+        running = getattr(self.evaluator, "running", None)
+        return self._stop_requested.is_set() and (running is None or running() == 0)
 
     def _pending_items(self) -> dict[str, tuple[NDArray[np.float64], int]]:
         """A copy of the jobs in flight, taken under the store's lock: the dispatcher's
@@ -267,7 +280,9 @@ class Study:
         """Wait until every submitted job has returned (the synchronous iteration)."""
         while self.evaluator.pending():
             self._check_abort()
-            for result in self.evaluator.results(timeout=1.0):
+            if self._stopped_with_nothing_running():
+                raise _StopNow
+            for result in self.evaluator.results(timeout=0.2):
                 self.record_result(result)
         self._check_abort()
 
@@ -409,12 +424,16 @@ class Study:
         if self.record.stop_reason:
             return self.summary()
         self.record.config_json = self.config.model_dump_json()
-        if self.config.infill.strategy == "none":
-            decision = self._run_offline()
-        elif self.config.infill.mode == "async":
-            decision = self._run_async()
-        else:
-            decision = self._run_active()
+        try:
+            if self.config.infill.strategy == "none":
+                decision = self._run_offline()
+            elif self.config.infill.mode == "async":
+                decision = self._run_async()
+            else:
+                decision = self._run_active()
+        except _StopNow:
+            left = len(self._pending_items())
+            decision = StopDecision("stopped", f"stopped on request; {left} jobs left pending")
         self.record.stop_reason, self.record.stop_message = decision.reason or "", decision.message
         if self.store is not None:
             self.store.flush()

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Mapping
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,12 +38,15 @@ class ZenohEvaluator:
         self._pending: dict[str, None] = {}  # insertion-ordered set
         self._lock = threading.Lock()
 
-    def submit(self, job_id: str, z: NDArray[np.float64]) -> None:
-        """Queue one evaluation of z (6,) under a unique job id."""
+    def submit(
+        self, job_id: str, z: NDArray[np.float64], leases: Mapping[str, str] | None = None
+    ) -> None:
+        """Queue one evaluation of z (6,) under a unique job id (``leases``: a resumed
+        job's journaled leases, see :meth:`Dispatcher.submit`)."""
         with self._lock:
             self._pending[job_id] = None
         try:
-            self.dispatcher.submit(job_id, z)
+            self.dispatcher.submit(job_id, z, leases)
         except Exception:
             with self._lock:
                 self._pending.pop(job_id, None)
@@ -81,6 +85,14 @@ class ZenohEvaluator:
         """Idle live workers plus the queue allowance, minus the jobs already queued."""
         d = self.dispatcher
         return max(0, d.idle_workers() + self.queue_allowance - d.queued_count())
+
+    def running(self) -> int:
+        """Jobs under a lease now (a stop waits for these only)."""
+        return self.dispatcher.running_count()
+
+    def stop_leasing(self) -> None:
+        """Hand out no more jobs (a stop)."""
+        self.dispatcher.stop_leasing()
 
     def close(self) -> None:
         """Close the dispatcher (its held pulls are answered, its keys undeclared)."""

@@ -10,7 +10,8 @@ other exception as a ``permanent`` one with the traceback tail.
 
 Signals: the first SIGTERM/SIGINT finishes the current job, sends its result and
 exits; a second one abandons the job (the token disappears, the orchestrator
-re-queues it). ``--drain`` exits once the orchestrator has no job to give.
+re-queues it). ``--drain`` exits once an orchestrator answers that it has no job to give (it
+waits for the study to be served first).
 ``--processes N`` runs N independent worker processes (altraj.worker.pool).
 """
 
@@ -21,6 +22,7 @@ import logging
 import os
 import signal
 import socket
+import sys
 import threading
 import time
 import tomllib
@@ -53,7 +55,8 @@ from altraj.common.messages import (
 from altraj.common.session import (
     TransportConfig,
     add_transport_arguments,
-    open_session,
+    connect_timeout_from_args,
+    open_until,
     transport_from_args,
 )
 from altraj.worker.adapters.base import Adapter, AdapterFailure, FailureClass, checked_output
@@ -65,6 +68,8 @@ WORKER_LEASE_MS = 2000  # Zenoh link lease: a frozen worker is noticed in about 
 PULL_TIMEOUT_S = 10.0  # far above the orchestrator's hold time
 RESULT_TIMEOUT_S = 10.0
 BACKOFF_MIN_S, BACKOFF_MAX_S = 0.05, 2.0
+CONNECT_TIMEOUT_S = 600.0  # default --connect-timeout: the router may start after the workers
+DRAIN_GONE_S = 10.0  # --drain: once served, no orchestrator for this long means the study is over
 
 
 class AdapterLoadError(UserError):
@@ -85,6 +90,7 @@ class WorkerOptions:
     adapter_options: dict[str, Any] = field(default_factory=dict)
     worker_id: str = ""
     drain: bool = False
+    connect_timeout_s: float | None = CONNECT_TIMEOUT_S
 
     def __post_init__(self) -> None:
         StudyKeys(self.study)
@@ -104,7 +110,18 @@ def build_adapter(name: str, options: dict[str, Any]) -> Adapter:
         if ":" in name:
             module_name, _, attr = name.partition(":")
             factory: Callable[[dict[str, Any]], Adapter] = getattr(import_module(module_name), attr)
-            return factory(dict(options))
+            try:
+                adapter = factory(dict(options))
+            except TypeError as exc:
+                raise AdapterLoadError(
+                    f"{name} is not an adapter factory (factory(options) -> adapter): {exc}"
+                ) from None
+            if not callable(getattr(adapter, "evaluate", None)):
+                raise AdapterLoadError(
+                    f"{name} returned a {type(adapter).__name__}, not an adapter "
+                    "(an object with evaluate(z, job_id=, attempt=))"
+                )
+            return adapter
         return load_adapter(name, options)
     except UserError:
         raise
@@ -168,14 +185,15 @@ class Worker:
         log.info("worker %s serving study %s", self.worker_id, self.keys.study)
         backoff = BACKOFF_MIN_S
         job: Job | None = None
+        drain = _Drain(self.options.drain, self.keys.study)
         try:
             while not self.stop.is_set():
                 if job is None:
                     reply = self._pull()
                     if isinstance(reply, Job):
                         job, backoff = reply, BACKOFF_MIN_S
-                    elif self.options.drain:
-                        log.info("no job given: drained")
+                        drain.served_job()
+                    elif drain.done(reply):
                         break
                     else:
                         pause = reply.retry_after_s if isinstance(reply, NoJob) else backoff
@@ -261,6 +279,47 @@ class Worker:
             backoff = min(2 * backoff, BACKOFF_MAX_S)
 
 
+class _Drain:
+    """When a ``--drain`` worker is done: once an orchestrator answered "no job" (not
+    paused), or, after one served it, once none answered for ``DRAIN_GONE_S``. Before
+    any orchestrator answers it waits (the study may not be served yet)."""
+
+    def __init__(self, enabled: bool, study: str) -> None:
+        self.enabled = enabled
+        self.study = study
+        self.served = False
+        self.silent_since: float | None = None
+        self.announced = False
+
+    def done(self, reply: Job | NoJob | None) -> bool:
+        if not self.enabled:
+            return False
+        if isinstance(reply, NoJob):
+            self.served, self.silent_since = True, None
+            if not reply.paused:
+                log.info("no job given: drained")
+                return True
+            return False
+        now = time.monotonic()
+        if not self.served:
+            if not self.announced:
+                print(
+                    f"altraj worker: waiting for study {self.study} to be served",
+                    file=sys.stderr,
+                    flush=True,
+                )
+                self.announced = True
+            return False
+        self.silent_since = self.silent_since or now
+        if now - self.silent_since >= DRAIN_GONE_S:
+            log.info("no orchestrator for %g s: drained", DRAIN_GONE_S)
+            return True
+        return False
+
+    def served_job(self) -> None:
+        self.served, self.silent_since = True, None
+
+
 def _failure(cls: FailureClass, message: str, log_tail: str) -> Failure:
     return Failure(
         failure_class=cls,
@@ -279,7 +338,9 @@ def run_worker(options: WorkerOptions) -> int:
     signals.install()
     adapter = build_adapter(options.adapter, options.adapter_options)
     try:
-        session = _open_unless_stopped(options.transport, signals.stop)
+        session = open_until(
+            options.transport, signals.stop, options.connect_timeout_s, "the Zenoh router"
+        )
         if session is None:
             log.info("stopped before the router answered: no job was taken")
             return 0
@@ -294,30 +355,6 @@ def run_worker(options: WorkerOptions) -> int:
     finally:
         adapter.close()
         signals.restore()
-
-
-def _open_unless_stopped(transport: TransportConfig, stop: threading.Event) -> zenoh.Session | None:
-    """Open the session on a helper thread, so that a SIGTERM while the router is not up
-    yet (``open`` waits for it) still ends the worker; None if stopped first."""
-    box: dict[str, Any] = {}
-
-    def opener() -> None:
-        try:
-            box["session"] = open_session(transport)
-        except BaseException as exc:  # re-raised on the main thread
-            box["error"] = exc
-
-    thread = threading.Thread(target=opener, name="altraj-open", daemon=True)
-    thread.start()
-    while thread.is_alive() and not stop.is_set():
-        thread.join(timeout=0.2)
-    if "error" in box:
-        raise box["error"]
-    session = box.get("session")
-    if session is not None and stop.is_set():
-        session.close()  # opened just as the stop came: nothing was declared yet
-        return None
-    return session
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -373,6 +410,7 @@ def options_from_args(args: argparse.Namespace) -> WorkerOptions:
         adapter_options=adapter_options,
         worker_id=args.worker_id,
         drain=args.drain,
+        connect_timeout_s=connect_timeout_from_args(args, CONNECT_TIMEOUT_S),
     )
 
 

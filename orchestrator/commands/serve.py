@@ -7,7 +7,7 @@ from pathlib import Path
 
 from altraj.common.errors import UserError
 from altraj.common.logs import add_logging_arguments, configure_logging
-from altraj.common.session import add_transport_arguments, transport_from_args
+from altraj.common.session import add_transport_arguments, transport_from_args, warn_if_exposed
 from altraj.orchestrator.commands.common_args import add_config_argument, print_json
 from altraj.orchestrator.commands.study import (
     add_study_overrides,
@@ -18,7 +18,7 @@ from altraj.orchestrator.commands.study import (
     summary_dict,
 )
 from altraj.orchestrator.config import StudyConfig
-from altraj.orchestrator.store import TrajectoryArrays
+from altraj.orchestrator.store import StudyStore, TrajectoryArrays
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -73,6 +73,26 @@ def resolve_reference(
     return load_reference(option)
 
 
+def discard_store(out: Path) -> None:
+    """Delete a store this run created and recorded nothing in (and its journal)."""
+    from altraj.orchestrator.store import journal_path
+
+    for path in (out, journal_path(out)):
+        path.unlink(missing_ok=True)
+
+
+def untrimmable(store: StudyStore) -> None:
+    """A study that ran out of infill because its surrogate trajectory cannot be trimmed
+    failed, it did not converge: say so in one line (exit 2), like ``altraj study``."""
+    record = store.record
+    last = record.iterations[-1].trajectory.attrs if record.iterations else {}
+    if record.stop_reason == "exhausted" and last.get("status") == "no_trim":
+        raise UserError(
+            f"the trajectory cannot be trimmed in this domain after {len(record.doe)} exact "
+            f"calls: {last.get('message', '')} (the store {store.path} keeps them)"
+        )
+
+
 def run(args: argparse.Namespace) -> int:
     from altraj.orchestrator.config import load_config
     from altraj.orchestrator.dispatcher import DispatcherConfig
@@ -90,16 +110,24 @@ def run(args: argparse.Namespace) -> int:
     if args.resume:
         from altraj.orchestrator.store import load_study
 
-        config = resumed_config(args, load_study(out).config_json, str(out))
+        stored = load_study(out)
+        if stored.study != args.study:
+            raise UserError(
+                f"--resume: {out} holds study {stored.study!r}, not {args.study!r} "
+                f"(pass --study {stored.study} to continue it, or another --out)"
+            )
+        config = resumed_config(args, stored.config_json, str(out))
     else:
         config = apply_overrides(load_config(args.config), args)
+    transport = transport_from_args(args, mode="router")
+    warn_if_exposed(transport)
     store = open_store(out, config, args.study, args.resume)
     try:
         summary = serve_study(
             config,
             args.study,
             store,
-            transport_from_args(args, mode="router"),
+            transport,
             dispatcher_config=DispatcherConfig(
                 lease_s=args.lease,
                 max_attempts=args.max_attempts or config.failures.max_attempts,  # None: config
@@ -108,8 +136,13 @@ def run(args: argparse.Namespace) -> int:
             reference=resolve_reference(args.reference, config, out),
             on_progress=None if args.quiet else progress_printer,
         )
-    finally:
+    except BaseException:
         store.close()
+        if not args.resume and not store.record.doe:
+            discard_store(out)  # a failed start: the corrected command must not be refused
+        raise
+    store.close()
+    untrimmable(store)
     if args.json:
         print_json({**summary_dict(summary), "out": str(out)})
     else:

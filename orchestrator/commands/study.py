@@ -82,6 +82,8 @@ def writable_store(out: str, force: bool) -> Path:
     """``out`` as the path of a new store; an existing study is never overwritten
     unless ``force`` (its evaluations may have cost days of CFD)."""
     path = Path(out)
+    if not path.parent.is_dir():
+        raise UserError(f"cannot create the store {path}: no such directory {path.parent}")
     if path.exists() and not force:
         raise UserError(f"{path} exists: pass --resume to continue it, or --force to overwrite it")
     return path
@@ -136,16 +138,16 @@ def run(args: argparse.Namespace) -> int:
         config = resumed_config(args, store.record.config_json, args.out)
     else:
         config = apply_overrides(load_config(args.config), args)
-        store = (
-            StudyStore.create(writable_store(args.out, args.force), new_record(config))
-            if args.out
-            else None
-        )
+        store = None
+        if args.out:
+            writable_store(args.out, args.force)  # before the reference is computed
     reference = (
         load_reference(args.reference)
         if args.reference
         else cached_reference(config, cache_dir(args.out))
     )
+    if not args.resume and args.out:  # only now: a failed start leaves no empty store
+        store = StudyStore.create(writable_store(args.out, args.force), new_record(config))
     study = Study(
         config,
         LocalEvaluator(evaluate_point, max_attempts=config.failures.max_attempts),

@@ -124,14 +124,19 @@ class FaultCluster(Cluster):
         wait_for(answered, timeout, f"an answer on {key}")
         return found[0]
 
+    def worker_command_for(
+        self, worker_id: str, cost_s: float = 0.1, connect: str | None = None
+    ) -> list[str]:
+        """The ``altraj worker`` command line (audited representative model) of this study."""
+        return worker_command(
+            self.study, connect or self.endpoint, worker_id, self.adapter_config, cost_s
+        )
+
     def start_model_worker(
         self, worker_id: str, cost_s: float = 0.1, connect: str | None = None
     ) -> subprocess.Popen[bytes]:
         """Start ``altraj worker`` (audited representative model) for this study."""
-        cmd = worker_command(
-            self.study, connect or self.endpoint, worker_id, self.adapter_config, cost_s
-        )
-        proc = self._spawn(cmd, worker_id)
+        proc = self._spawn(self.worker_command_for(worker_id, cost_s, connect), worker_id)
         self.workers[worker_id] = proc
         return proc
 

@@ -19,12 +19,15 @@ from altraj.common.messages import Ack, Job, JobRequest, Result, decode, decode_
 from altraj.orchestrator.store import load_study
 
 pytestmark = pytest.mark.zenoh
+_TOKENS: list[object] = []  # liveliness tokens of the hand-played workers
 
 
 def _pull(faults: FaultCluster, worker_id: str) -> tuple[Job, Result]:
-    """Pull one job as ``worker_id`` and compute its result (logged like a worker's)."""
+    """Pull one job as registered worker ``worker_id`` (its liveliness token declared,
+    kept until teardown) and compute its result (logged like a worker's)."""
     keys = StudyKeys(faults.study)
     session = faults.open_client()
+    _TOKENS.append(session.liveliness().declare_token(keys.worker(worker_id)))
     job = decode_job_reply(faults.ask(session, keys.jobs, JobRequest(worker_id=worker_id).encode()))
     assert isinstance(job, Job), job
     adapter = AuditedAdapter(faults.evaluations, journal_of(faults.store))

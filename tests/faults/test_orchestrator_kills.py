@@ -7,6 +7,7 @@ import time
 
 import pytest
 from fault_cluster import FaultCluster, assert_invariants
+from zenoh_cluster import wait_for
 
 pytestmark = pytest.mark.zenoh
 
@@ -45,3 +46,25 @@ def test_orchestrator_killed_and_resumed_recomputes_nothing(
     assert [w.poll() for w in workers] == [None, None]  # the same processes all along
     ran_after_last = [e for e in faults.evaluations_log() if e["time"] > restarts[-1][0]]
     assert {e["pid"] for e in ran_after_last} <= {w.pid for w in workers}
+
+
+def test_orchestrator_killed_during_long_jobs_gets_their_results_without_rerun(
+    faults: FaultCluster,
+) -> None:
+    """Kill the orchestrator while both workers are in the middle of 2 s jobs and resume
+    at once: the resumed orchestrator leaves those jobs to the live workers holding
+    their (journaled) leases, takes their results, and evaluates nothing twice."""
+    faults.configure(budget=12, mode="sync", initial_points=10)
+    faults.start_study()
+    for i in range(2):
+        faults.start_model_worker(f"w{i}", cost_s=2.0)
+    for _ in range(2):
+        wait_for(lambda: faults.alive() and len(faults.busy_workers()) == 2, 60, "two busy")
+        time.sleep(0.5)
+        faults.orchestrator.kill()
+        faults.orchestrator.wait()
+        faults.start_study(resume=True)
+    summary = faults.finish()
+    result = assert_invariants(faults.store, faults.evaluations)
+    assert summary["exact_calls"] == 12
+    assert result.re_executions == 0, "an in-flight job was computed twice"

@@ -11,7 +11,9 @@ import time
 
 import pytest
 from fault_cluster import FaultCluster, assert_invariants
-from zenoh_cluster import free_endpoint
+from zenoh_cluster import free_endpoint, wait_for
+
+from altraj.orchestrator.store import load_study
 
 pytestmark = pytest.mark.zenoh
 
@@ -35,3 +37,29 @@ def test_standalone_router_killed_twice_under_the_study(faults: FaultCluster) ->
     assert summary["exact_calls"] == 24
     assert [w.poll() for w in workers] == [None, None]  # the same processes all along
     assert len(faults.runs) == 1  # the orchestrator was never restarted
+
+
+def test_router_flaps_during_running_jobs_fail_and_discard_nothing(faults: FaultCluster) -> None:
+    """Three standalone-router restarts (down ~1 s) while both workers are in the middle
+    of 2.5 s jobs: no job is re-queued or failed, no finished result is refused: every
+    evaluation runs once (a transport failure is not a worker failure)."""
+    endpoint = faults.endpoint
+    router = faults.start_router(endpoint)
+    faults.configure(budget=12, mode="sync", initial_points=10)
+    faults.start_study(listen=free_endpoint(), connect=[endpoint])
+    for i in range(2):
+        faults.start_model_worker(f"w{i}", cost_s=2.5)
+    for _ in range(3):
+        wait_for(lambda: len(faults.busy_workers()) == 2, 60, "both workers in a job")
+        router.kill()
+        router.wait()
+        time.sleep(1.0)
+        router = faults.start_router(endpoint)
+        faults.wait_finished(len(faults.finished_ids()) + 1, timeout=60)
+    summary = faults.finish()
+    result = assert_invariants(faults.store, faults.evaluations)
+    assert summary["exact_calls"] == 12 and summary["failed_calls"] == 0
+    assert result.re_executions == 0, "an evaluation ran twice"
+    assert all(row.attempt == 1 for row in load_study(faults.store).doe)
+    log = faults.run_log()
+    assert "rejected result" not in log and "re-queued" not in log, log

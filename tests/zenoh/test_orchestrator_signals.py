@@ -1,4 +1,5 @@
-"""An orchestrator without workers stops on a second signal, its store intact."""
+"""An orchestrator without workers stops on the first signal within a second, its store
+intact (issue 13: stop means no new lease from that instant)."""
 
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_second_signal_stops_an_orchestrator_waiting_on_jobs(tmp_path):
+def test_a_signal_stops_an_orchestrator_without_workers_at_once(tmp_path):
     out = tmp_path / "s.h5"
     proc = subprocess.Popen(
         altraj_command(
@@ -43,14 +44,14 @@ def test_second_signal_stops_an_orchestrator_waiting_on_jobs(tmp_path):
             time.sleep(0.2)  # the store appears once the initial DoE is journaled
         time.sleep(2.0)  # and the signal handlers are in place
         proc.send_signal(signal.SIGINT)
-        time.sleep(1.0)
-        assert proc.poll() is None  # the first signal waits for the jobs in flight
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=20) == 2
+        stopped = time.monotonic()
+        assert proc.wait(timeout=20) == 0
+        assert time.monotonic() - stopped < 2.0  # nothing runs: nothing to wait for
         err = proc.stderr.read()
-        assert "stopped again" in err and "Traceback" not in err
+        assert "Traceback" not in err
         record = load_study(out)
         assert len(record.pending) == 20 and record.doe == []
+        assert record.stop_reason == "stopped"  # --resume continues it
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -532,8 +532,28 @@ def _progress(c: SoakCounts, target: int) -> None:
     )
 
 
+SCENARIO_NAMES = (
+    "router-flaps",
+    "phantom-pulls",
+    "forged-results",
+    "two-orchestrators",
+    "orchestrator-kills",
+)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``altraj bench faults``."""
+    parser.add_argument(
+        "--scenario",
+        choices=["soak", *SCENARIO_NAMES, "all"],
+        default="soak",
+        help="soak: random worker/orchestrator SIGKILLs (default); the others inject one "
+        "fault kind --kills times into one short study (altraj.bench.fault_scenarios); "
+        "all: every scenario, one fault table",
+    )
+    parser.add_argument(
+        "--pulls", type=int, default=3000, help="phantom-pulls: pulls in the burst (default 3000)"
+    )
     parser.add_argument("--kills", type=int, default=100, help="kills to inject (default 100)")
     parser.add_argument("--workers", type=int, default=4, help="worker processes (default 4)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the kill schedule")
@@ -565,6 +585,12 @@ def run(args: argparse.Namespace) -> int:
 
     if args.kills < 0 or args.workers < 1 or not 0 <= args.orchestrator_share <= 1:
         raise SystemExit("--kills >= 0, --workers >= 1, --orchestrator-share in [0, 1]")
+    if args.scenario != "soak":
+        from altraj.bench.fault_scenarios import print_table, run_scenarios
+
+        rows = run_scenarios(args)
+        print_table(rows, args.json, {"machine": machine(), "command": " ".join(sys.argv)})
+        return 0
     with tempfile.TemporaryDirectory(prefix="altraj-faults-") as tmp:
         workdir = args.dir or Path(tmp)
         workdir.mkdir(parents=True, exist_ok=True)

@@ -438,10 +438,10 @@ def test_compose() -> None:
     assert (path.parent / build["context"] / build["dockerfile"]).resolve().exists()
     orch = [_compose_vars(w) for w in services["orchestrator"]["command"]]
     args = parse_altraj([services["orchestrator"]["entrypoint"][0], *orch], "compose orchestrator")
-    assert args.listen == ["tcp/0.0.0.0:7447"] and args.out.startswith("/data/")
+    assert args.listen == ["tls/0.0.0.0:7447"] and args.out.startswith("/data/")
     worker = [_compose_vars(w) for w in services["worker"]["command"]]
     args = parse_altraj(["altraj", *worker], "compose worker")  # ENTRYPOINT ["altraj"]
-    assert args.connect == ["tcp/orchestrator:7447"]
+    assert args.connect == ["tls/orchestrator:7447"]
     for name in ("orchestrator", "worker"):
         assert services[name]["stop_signal"] == "SIGTERM"
     for volume in services["zenohd"]["volumes"]:

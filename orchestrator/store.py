@@ -31,7 +31,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import h5py
 import numpy as np
@@ -402,11 +402,16 @@ class StoreLock:
     :meth:`acquire` re-checks that the file it locked is still the one on disk.
     """
 
+    _held: ClassVar[dict[Path, int]] = {}  # lock files this process holds -> fd (flock is per fd)
+
     def __init__(self, store: str | Path) -> None:
         self.path = lock_path(store)
         self._fd = -1
 
     def acquire(self) -> StoreLock:
+        key = self.path.resolve()
+        if key in StoreLock._held:  # this process already holds it (an abandoned store
+            return self  # object, e.g. a simulated crash in a test): one process, no race
         while True:
             try:
                 fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
@@ -431,11 +436,13 @@ class StoreLock:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         self._fd = fd
+        StoreLock._held[key] = fd
         atexit.register(self.release)  # whatever ends the process short of a SIGKILL
         return self
 
     def release(self) -> None:
         if self._fd >= 0:
+            StoreLock._held.pop(self.path.resolve(), None)
             self.path.unlink(missing_ok=True)
             os.close(self._fd)
             self._fd = -1

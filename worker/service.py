@@ -69,7 +69,6 @@ PULL_TIMEOUT_S = 10.0  # far above the orchestrator's hold time
 RESULT_TIMEOUT_S = 10.0
 BACKOFF_MIN_S, BACKOFF_MAX_S = 0.05, 2.0
 CONNECT_TIMEOUT_S = 600.0  # default --connect-timeout: the router may start after the workers
-DRAIN_GONE_S = 10.0  # --drain: once served, no orchestrator for this long means the study is over
 
 
 class AdapterLoadError(UserError):
@@ -281,43 +280,37 @@ class Worker:
 
 class _Drain:
     """When a ``--drain`` worker is done: once an orchestrator answered "no job" (not
-    paused), or, after one served it, once none answered for ``DRAIN_GONE_S``. Before
-    any orchestrator answers it waits (the study may not be served yet)."""
+    paused), or, after one served it, once none answers (it is gone). Before any
+    orchestrator answers it waits: the study may not be served yet."""
 
     def __init__(self, enabled: bool, study: str) -> None:
         self.enabled = enabled
         self.study = study
         self.served = False
-        self.silent_since: float | None = None
         self.announced = False
 
     def done(self, reply: Job | NoJob | None) -> bool:
         if not self.enabled:
             return False
         if isinstance(reply, NoJob):
-            self.served, self.silent_since = True, None
+            self.served = True
             if not reply.paused:
                 log.info("no job given: drained")
-                return True
-            return False
-        now = time.monotonic()
-        if not self.served:
-            if not self.announced:
-                print(
-                    f"altraj worker: waiting for study {self.study} to be served",
-                    file=sys.stderr,
-                    flush=True,
-                )
-                self.announced = True
-            return False
-        self.silent_since = self.silent_since or now
-        if now - self.silent_since >= DRAIN_GONE_S:
-            log.info("no orchestrator for %g s: drained", DRAIN_GONE_S)
+            return not reply.paused
+        if self.served:
+            log.info("no orchestrator answers any more: drained")
             return True
+        if not self.announced:
+            print(
+                f"altraj worker: waiting for study {self.study} to be served",
+                file=sys.stderr,
+                flush=True,
+            )
+            self.announced = True
         return False
 
     def served_job(self) -> None:
-        self.served, self.silent_since = True, None
+        self.served = True
 
 
 def _failure(cls: FailureClass, message: str, log_tail: str) -> Failure:

@@ -48,6 +48,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="leases per job before it is reported failed (default 3)",
     )
     parser.add_argument(
+        "--reconnect-grace",
+        type=float,
+        default=10.0,
+        metavar="SECONDS",
+        help="how long a worker whose link dropped keeps its job, and how long a resumed "
+        "job waits for the live worker of its last lease (default 10)",
+    )
+    parser.add_argument(
         "--queue",
         type=int,
         default=0,
@@ -105,8 +113,10 @@ def run(args: argparse.Namespace) -> int:
     if not args.resume and out.exists():
         raise UserError(f"{out} exists: pass --resume to continue it, or another --out")
     bad_attempts = args.max_attempts is not None and args.max_attempts < 1
-    if args.lease <= 0 or bad_attempts or args.queue < 0:
-        raise UserError("--lease must be > 0, --max-attempts >= 1 and --queue >= 0")
+    if args.lease <= 0 or bad_attempts or args.queue < 0 or not args.reconnect_grace >= 0:
+        raise UserError(
+            "--lease must be > 0, --max-attempts >= 1, --queue >= 0 and --reconnect-grace >= 0"
+        )
     if args.resume:
         from altraj.orchestrator.store import load_study
 
@@ -131,6 +141,7 @@ def run(args: argparse.Namespace) -> int:
             dispatcher_config=DispatcherConfig(
                 lease_s=args.lease,
                 max_attempts=args.max_attempts or config.failures.max_attempts,  # None: config
+                reconnect_grace_s=args.reconnect_grace,
             ),
             queue_allowance=args.queue,
             reference=resolve_reference(args.reference, config, out),

@@ -32,6 +32,7 @@ def main() -> int:
     p.add_argument("--lease-s", type=float, default=30.0)
     p.add_argument("--hold-s", type=float, default=0.3)
     p.add_argument("--max-attempts", type=int, default=3)
+    p.add_argument("--reconnect-grace", type=float, default=0.5)
     p.add_argument("--linger", type=float, default=0.0)
     p.add_argument("--timeout", type=float, default=30.0)
     p.add_argument("--bad", action="store_true")
@@ -39,7 +40,10 @@ def main() -> int:
     args = p.parse_args()
     logging.basicConfig(level=logging.INFO, stream=sys.stderr)
     config = DispatcherConfig(
-        lease_s=args.lease_s, hold_s=args.hold_s, max_attempts=args.max_attempts
+        lease_s=args.lease_s,
+        hold_s=args.hold_s,
+        max_attempts=args.max_attempts,
+        reconnect_grace_s=args.reconnect_grace,
     )
     session = open_session(router_transport((args.listen,)))
     recorded: dict[str, list[EvaluationResult]] = {s: [] for s in args.study}

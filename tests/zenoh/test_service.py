@@ -77,6 +77,7 @@ def test_killed_worker_job_reruns_and_late_worker_gets_work(cluster: Cluster) ->
 def test_bad_results_rejected_and_service_carries_on(cluster: Cluster) -> None:
     cluster.start_orchestrator("--jobs", "4", "--linger", "0.5")
     client = cluster.open_client()
+    _token = client.liveliness().declare_token(KEYS.worker("intruder"))  # registered
     request = JobRequest(worker_id="intruder").encode()
     job = decode_job_reply(_get(client, KEYS.jobs, request))
     assert isinstance(job, Job)

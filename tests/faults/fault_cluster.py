@@ -10,6 +10,7 @@ logged. :func:`assert_invariants` is the check every fault test ends with.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from collections.abc import Mapping, Sequence
@@ -34,6 +35,9 @@ from altraj.orchestrator.journal import read_journal
 
 HERE = Path(__file__).resolve().parent
 STUDY_TIMEOUT_S = 90.0  # a short study on 2 cores ends well within this
+# ALTRAJ_FAULTS=full: the fault tests inject the full counts (3 router flaps,
+# 2 mid-job orchestrator kills...); by default (CI) a short variant of each
+FULL = os.environ.get("ALTRAJ_FAULTS") == "full"
 
 
 def assert_invariants(

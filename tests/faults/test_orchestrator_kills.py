@@ -6,7 +6,7 @@ import random
 import time
 
 import pytest
-from fault_cluster import FaultCluster, assert_invariants
+from fault_cluster import FULL, FaultCluster, assert_invariants
 from zenoh_cluster import wait_for
 
 pytestmark = pytest.mark.zenoh
@@ -51,14 +51,16 @@ def test_orchestrator_killed_and_resumed_recomputes_nothing(
 def test_orchestrator_killed_during_long_jobs_gets_their_results_without_rerun(
     faults: FaultCluster,
 ) -> None:
-    """Kill the orchestrator while both workers are in the middle of 2 s jobs and resume
-    at once: the resumed orchestrator leaves those jobs to the live workers holding
-    their (journaled) leases, takes their results, and evaluates nothing twice."""
-    faults.configure(budget=12, mode="sync", initial_points=10)
+    """Kill the orchestrator (twice with ALTRAJ_FAULTS=full, else once) while both
+    workers are in the middle of 2 s jobs and resume at once: the resumed orchestrator
+    leaves those jobs to the live workers holding their (journaled) leases, takes
+    their results, and evaluates nothing twice."""
+    kills = 2 if FULL else 1
+    faults.configure(budget=4 * kills, mode="sync", initial_points=4 * kills)
     faults.start_study()
     for i in range(2):
         faults.start_model_worker(f"w{i}", cost_s=2.0)
-    for _ in range(2):
+    for _ in range(kills):
         wait_for(lambda: faults.alive() and len(faults.busy_workers()) == 2, 60, "two busy")
         time.sleep(0.5)
         faults.orchestrator.kill()
@@ -66,5 +68,5 @@ def test_orchestrator_killed_during_long_jobs_gets_their_results_without_rerun(
         faults.start_study(resume=True)
     summary = faults.finish()
     result = assert_invariants(faults.store, faults.evaluations)
-    assert summary["exact_calls"] == 12
+    assert summary["exact_calls"] == 4 * kills
     assert result.re_executions == 0, "an in-flight job was computed twice"

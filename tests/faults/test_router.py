@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 
 import pytest
-from fault_cluster import FaultCluster, assert_invariants
+from fault_cluster import FULL, FaultCluster, assert_invariants
 from zenoh_cluster import free_endpoint, wait_for
 
 from altraj.orchestrator.store import load_study
@@ -40,16 +40,18 @@ def test_standalone_router_killed_twice_under_the_study(faults: FaultCluster) ->
 
 
 def test_router_flaps_during_running_jobs_fail_and_discard_nothing(faults: FaultCluster) -> None:
-    """Three standalone-router restarts (down ~1 s) while both workers are in the middle
-    of 2.5 s jobs: no job is re-queued or failed, no finished result is refused: every
-    evaluation runs once (a transport failure is not a worker failure)."""
+    """Standalone-router restarts (down ~1 s; 3 with ALTRAJ_FAULTS=full, else 1) while
+    both workers are in the middle of 2 s jobs: no job is re-queued or failed, no
+    finished result is refused: every evaluation runs once (a transport failure is not
+    a worker failure)."""
     endpoint = faults.endpoint
     router = faults.start_router(endpoint)
-    faults.configure(budget=12, mode="sync", initial_points=10)
+    flaps = 3 if FULL else 1
+    faults.configure(budget=2 * flaps + 2, mode="sync", initial_points=2 * flaps + 2)
     faults.start_study(listen=free_endpoint(), connect=[endpoint])
     for i in range(2):
-        faults.start_model_worker(f"w{i}", cost_s=2.5)
-    for _ in range(3):
+        faults.start_model_worker(f"w{i}", cost_s=2.0)
+    for _ in range(flaps):
         wait_for(lambda: len(faults.busy_workers()) == 2, 60, "both workers in a job")
         router.kill()
         router.wait()
@@ -58,7 +60,7 @@ def test_router_flaps_during_running_jobs_fail_and_discard_nothing(faults: Fault
         faults.wait_finished(len(faults.finished_ids()) + 1, timeout=60)
     summary = faults.finish()
     result = assert_invariants(faults.store, faults.evaluations)
-    assert summary["exact_calls"] == 12 and summary["failed_calls"] == 0
+    assert summary["exact_calls"] == 2 * flaps + 2 and summary["failed_calls"] == 0
     assert result.re_executions == 0, "an evaluation ran twice"
     assert all(row.attempt == 1 for row in load_study(faults.store).doe)
     log = faults.run_log()

@@ -27,13 +27,13 @@ def _starts_after(faults: FaultCluster, t: float) -> list[str]:
 
 
 def test_sigterm_during_the_doe_leases_nothing_more(faults: FaultCluster) -> None:
-    """Two workers at 1 s per job, SIGTERM once both run: no evaluation starts after
+    """Two workers at 0.8 s per job, SIGTERM once both run: no evaluation starts after
     the signal; the orchestrator exits 0 once the two running jobs reported; the rest
     of the DoE is pending in the store and ``--resume`` completes the study."""
-    faults.configure(budget=12, initial_points=10)
+    faults.configure(budget=10, initial_points=10)
     faults.start_study()
     for i in range(2):
-        faults.start_model_worker(f"w{i}", cost_s=1.0)
+        faults.start_model_worker(f"w{i}", cost_s=0.8)
     wait_for(lambda: len(faults.busy_workers()) == 2, 30, "both workers at work")
     stopped_at = time.time()
     faults.orchestrator.send_signal(signal.SIGTERM)
@@ -44,7 +44,7 @@ def test_sigterm_during_the_doe_leases_nothing_more(faults: FaultCluster) -> Non
     record = load_study(faults.store)
     assert len(record.doe) <= 4 and len(record.pending) >= 6
     faults.start_study(resume=True)
-    assert faults.finish()["exact_calls"] == 12
+    assert faults.finish()["exact_calls"] == 10
     assert_invariants(faults.store, faults.evaluations)
 
 

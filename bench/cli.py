@@ -8,8 +8,10 @@ from altraj.orchestrator.cli import add_subcommands
 
 BENCHMARKS: dict[str, tuple[str, str]] = {
     "model": ("altraj.bench.model", "microseconds per exact call and per trimmed RHS evaluation"),
+    "engine": ("altraj.bench.engine", "combustor entry, ignition, choking, thrust on a reference"),
     "tolerance": ("altraj.bench.tolerance", "convergence of the direct reference with rtol/atol"),
     "decision": ("altraj.bench.decision", "refit + surrogate trajectory + selection vs DoE size"),
+    "policies": ("altraj.bench.policies", "GP update policies: accuracy and update time"),
     "robustness": ("altraj.bench.robustness", "the paper's Sec. 4.4: strategies x initial DoEs"),
     "dispatch": ("altraj.bench.dispatch", "per-job overhead of the Zenoh protocol"),
     "speedup": ("altraj.bench.speedup", "wall time with a 1 s exact model and 1-8 workers"),

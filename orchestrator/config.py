@@ -11,13 +11,17 @@ from __future__ import annotations
 import tomllib
 from itertools import pairwise
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from altraj.common.atmosphere import MAX_ALTITUDE_M
 from altraj.common.domain import Domain
 from altraj.common.errors import UserError
-from altraj.worker.models.vehicle import VEHICLE
+from altraj.common.vehicle import VEHICLE, Vehicle
+
+if TYPE_CHECKING:
+    from altraj.orchestrator.core.strategies import InfillStrategy
 
 
 class ConfigError(UserError, ValueError):
@@ -38,11 +42,20 @@ def _check_table(times: list[float], values: list[float], name: str) -> None:
 
 
 class VehicleConfig(_Section):
-    """Mass properties and reference area the dynamics need (the aero code has the rest)."""
+    """The vehicle's masses, tank, reference quantities and c.g. law: the fields of
+    :data:`altraj.common.vehicle.CONFIGURABLE`, defaults from the built-in demonstrator.
+    The dynamics use them, and so does the exact model (:meth:`to_vehicle`)."""
 
     dry_mass_kg: float = Field(VEHICLE.dry_mass_kg, gt=0)
     propellant_mass_kg: float = Field(VEHICLE.propellant_mass_kg, gt=0, description="full tank")
     reference_area_m2: float = Field(VEHICLE.reference_area_m2, gt=0)
+    mean_chord_m: float = Field(VEHICLE.mean_chord_m, gt=0, description="Cm reference length")
+    dry_cg_x_fraction: float = Field(VEHICLE.dry_cg_x_fraction, description="dry c.g. / length")
+    tank_x_fraction: float = Field(VEHICLE.tank_x_fraction, description="tank centroid / length")
+
+    def to_vehicle(self) -> Vehicle:
+        """The full vehicle definition with these values."""
+        return VEHICLE.with_overrides(self.model_dump())
 
 
 class InitialState(_Section):
@@ -60,12 +73,13 @@ class ControlLaw(_Section):
     fuel-to-air ratio far(t) [-], held constant beyond the tables' ends."""
 
     # The example ascent (MODEL.md): a pull-up, a push-over and a second climb, with
-    # the fuel-to-air ratio stepped up, cut back and raised again; Mach 5 at 22 km to
-    # Mach 8.3 at 31.5 km in 120 s, q 46-74 kPa, alpha 1.5-4.1 deg, delta 2.5-5.2 deg.
+    # the fuel-to-air ratio raised, cut back and raised again, below the thermal-choking
+    # limit all along (docs/model.md); Mach 5 at 22 km to Mach 8.1 at 31.7 km in 120 s,
+    # q 42-72 kPa, alpha 1.3-4.1 deg, delta -0.1-2.4 deg.
     pitch_times_s: list[float] = [0.0, 10.0, 30.0, 60.0, 90.0, 120.0]
     pitch_deg: list[float] = [5.5, 6.5, 5.0, 5.5, 4.5, 4.5]
     far_times_s: list[float] = [0.0, 20.0, 50.0, 80.0, 120.0]
-    far: list[float] = [0.018, 0.028, 0.022, 0.012, 0.02]
+    far: list[float] = [0.013, 0.016, 0.021, 0.012, 0.02]
 
     @model_validator(mode="after")
     def _tables(self) -> ControlLaw:
@@ -92,6 +106,12 @@ class IntegratorConfig(_Section):
     t_final_s: float = Field(120.0, gt=0)
     max_step_s: float = Field(10.0, gt=0)
     trim_tol_deg: float = Field(1e-7, gt=0, description="tolerance on the trimmed elevator")
+    reference_tolerance_factor: float = Field(
+        0.01,
+        gt=0,
+        le=1,
+        description="the reference for errors is integrated at rtol and atol times this",
+    )
 
 
 class DomainConfig(_Section):
@@ -102,7 +122,9 @@ class DomainConfig(_Section):
     alpha_deg: tuple[float, float] = (-4.0, 10.0)
     delta_deg: tuple[float, float] = (-20.0, 20.0)
     far: tuple[float, float] = (0.0, 0.04)
-    propellant_kg: tuple[float, float] = (0.0, VEHICLE.propellant_mass_kg)
+    propellant_kg: tuple[float, float] = Field(
+        (0.0, VEHICLE.propellant_mass_kg), description="default: empty to the vehicle's full tank"
+    )
 
     def to_domain(self) -> Domain:
         pairs = (
@@ -121,6 +143,12 @@ class DomainConfig(_Section):
             lo, hi = getattr(self, name)
             if not lo < hi:
                 raise ValueError(f"{name}: lower bound {lo} must be below upper bound {hi}")
+        lo, hi = self.altitude_m
+        if not (lo >= 0.0 and hi <= MAX_ALTITUDE_M):
+            raise ValueError(
+                f"altitude_m: [{lo:g}, {hi:g}] leaves the standard atmosphere's "
+                f"[0, {MAX_ALTITUDE_M:.0f}] m"
+            )
         return self
 
 
@@ -131,10 +159,15 @@ class PriorCorridor(_Section):
     times_s: list[float] = [0.0, 120.0]
     altitude_m: list[float] = [22_000.0, 30_000.0]
     mach: list[float] = [5.0, 8.0]
-    propellant_kg: list[float] = [VEHICLE.propellant_mass_kg, 0.6 * VEHICLE.propellant_mass_kg]
+    propellant_kg: list[float] = Field(
+        [VEHICLE.propellant_mass_kg, 0.6 * VEHICLE.propellant_mass_kg],
+        description="default: a full tank to 60 % of it",
+    )
     half_width_altitude_m: float = Field(3000.0, gt=0)
     half_width_mach: float = Field(0.5, gt=0)
-    half_width_propellant_kg: float = Field(0.25 * VEHICLE.propellant_mass_kg, gt=0)
+    half_width_propellant_kg: float = Field(
+        0.25 * VEHICLE.propellant_mass_kg, gt=0, description="default: a quarter of the tank"
+    )
 
     @model_validator(mode="after")
     def _tables(self) -> PriorCorridor:
@@ -152,6 +185,29 @@ class SurrogateConfig(_Section):
     noise_bounds: tuple[float, float] = (1e-10, 1e-2)
     length_scale_bounds: tuple[float, float] = (1e-2, 1e2)
     warm_start: bool = True
+    update_policy: str = Field(
+        "refit",
+        description="how the bank follows the DoE (orchestrator/core/updating.py): refit "
+        "(the paper: re-optimise at every decision), every_k or gradient (grow the Cholesky "
+        "factors in O(n^2 k) and re-optimise on every k-th update, or when the likelihood "
+        "gradient says the hyperparameters moved)",
+    )
+    reoptimise_every: int = Field(
+        5, ge=1, description="every_k: re-optimise on every k-th update; gradient: at the latest"
+    )
+    gradient_tolerance: float = Field(
+        0.02,
+        gt=0,
+        description="gradient: re-optimise when max |dLML/dtheta| / n exceeds this [nats/point]",
+    )
+
+    @field_validator("update_policy")
+    @classmethod
+    def _known_policy(cls, name: str) -> str:
+        from altraj.orchestrator.core.updating import UPDATE_POLICIES
+
+        UPDATE_POLICIES.get(name)
+        return name
 
 
 class InfillConfig(_Section):
@@ -160,10 +216,47 @@ class InfillConfig(_Section):
     every idle worker a batch point chosen on the variance conditioned on the points
     still running (DESIGN.md, "Pool-filling")."""
 
-    strategy: Literal["gp", "random", "none"] = "gp"
+    strategy: str = Field("gp", description="a registered infill strategy (core/strategies.py)")
     mode: Literal["sync", "async"] = "sync"
     initial_points: int = Field(20, ge=2)
     seed: int = Field(0, ge=0)
+    candidate_step_s: float = Field(
+        0.5, gt=0, description="spacing [s] of the infill candidates along the trajectory"
+    )
+    points_per_iteration: int = Field(
+        0,
+        ge=0,
+        description="sync: 0 picks the paper's 1-4 points (each output's variance peak) per "
+        "iteration; k > 0 picks k, greedily on the variance conditioned on the points already "
+        "chosen (set it to the worker count to keep every worker busy)",
+    )
+
+    @field_validator("strategy")
+    @classmethod
+    def _known_strategy(cls, name: str) -> str:
+        strategy_class(name)
+        return name
+
+    @property
+    def offline(self) -> bool:
+        """Whether the strategy is offline (``none``: one DoE of the budget's size)."""
+        return strategy_class(self.strategy).offline
+
+
+def strategy_class(name: str) -> type[InfillStrategy]:
+    """The registered infill strategy class ``name`` (ValueError naming the known ones);
+    the registry is imported here, not at the top: the core imports this module."""
+    from altraj.orchestrator.core.strategies import STRATEGIES
+
+    return STRATEGIES.get(name)
+
+
+class AccuracyConfig(_Section):
+    """How errors against the reference are measured (docs/benchmarks.md, "Accuracy"):
+    on a grid of this step [s] over the reference's time span, from the dense output of
+    both trajectories."""
+
+    grid_step_s: float = Field(0.5, gt=0, description="time step of the error grid [s]")
 
 
 FailureAction = Literal["drop", "abort"]
@@ -194,7 +287,9 @@ class StopConfig(_Section):
     and stored every iteration when the rule needs one or ``band_samples`` > 0.
     """
 
-    rule: Literal["stagnation", "budget", "band", "band+stagnation"] = "stagnation"
+    rule: str = Field(
+        "stagnation", description="registered stop rule(s), '+' for all of them (stop_rules.py)"
+    )
     tolerance: float = Field(1e-4, gt=0)
     window: int = Field(5, ge=1)
     patience: int = Field(5, ge=1)
@@ -207,6 +302,14 @@ class StopConfig(_Section):
     )
     band_quantiles: tuple[float, float] = (0.05, 0.95)
 
+    @field_validator("rule")
+    @classmethod
+    def _known_rule(cls, rule: str) -> str:
+        from altraj.orchestrator.core.stop_rules import rule_names
+
+        rule_names(rule)
+        return rule
+
     @model_validator(mode="after")
     def _band(self) -> StopConfig:
         lo, hi = self.band_quantiles
@@ -217,9 +320,39 @@ class StopConfig(_Section):
         return self
 
 
+def _tank_defaults(data: Any) -> Any:
+    """Fill the defaults that follow the vehicle's tank (the domain's m_prop range, the
+    prior's propellant table and half-width) when the data leaves them out."""
+    if not isinstance(data, dict):
+        return data
+    vehicle = data.get("vehicle", {})
+    if isinstance(vehicle, VehicleConfig):
+        vehicle = vehicle.model_dump()
+    tank = vehicle.get("propellant_mass_kg") if isinstance(vehicle, dict) else None
+    if not isinstance(tank, int | float) or isinstance(tank, bool) or not tank > 0:
+        return data  # the default tank, or a bad value the validation will name
+    data = dict(data)
+    for section, defaults in (
+        ("domain", {"propellant_kg": (0.0, tank)}),
+        ("prior", {"propellant_kg": [tank, 0.6 * tank], "half_width_propellant_kg": 0.25 * tank}),
+    ):
+        given = data.get(section, {})
+        if isinstance(given, dict):
+            data[section] = {**defaults, **given}
+    return data
+
+
+class ScenarioInfo(_Section):
+    """What a scenario is (shown by ``altraj scenarios``); no effect on the study."""
+
+    name: str = "example-ascent"
+    description: str = "Mach 5 at 22 km to Mach 8.1 at 31.7 km in 120 s (the quick start)"
+
+
 class StudyConfig(_Section):
     """The whole study; every section defaults to the example ascent."""
 
+    scenario: ScenarioInfo = ScenarioInfo()
     vehicle: VehicleConfig = VehicleConfig()
     initial: InitialState = InitialState()
     control: ControlLaw = ControlLaw()
@@ -230,15 +363,26 @@ class StudyConfig(_Section):
     infill: InfillConfig = InfillConfig()
     failures: FailureConfig = FailureConfig()
     stop: StopConfig = StopConfig()
+    accuracy: AccuracyConfig = AccuracyConfig()
+
+    _tank = model_validator(mode="before")(_tank_defaults)
 
     @model_validator(mode="after")
     def _inside_domain(self) -> StudyConfig:
-        if self.infill.strategy != "none" and self.infill.initial_points > self.stop.budget:
+        if not self.infill.offline and self.infill.initial_points > self.stop.budget:
             raise ValueError(
                 f"stop.budget: {self.stop.budget} exact calls cannot cover the "
                 f"{self.infill.initial_points} points of the initial DoE (infill.initial_points)"
             )
         d = self.domain
+        for name, value, (lo, hi) in (
+            ("altitude_m", self.initial.altitude_m, d.altitude_m),
+            ("mach", self.initial.mach, d.mach),
+        ):
+            if not lo <= value <= hi:
+                raise ValueError(
+                    f"initial.{name}: {value:g} is outside the domain's [{lo:g}, {hi:g}]"
+                )
         lo, hi = d.far
         if not all(lo <= f <= hi for f in self.control.far):
             raise ValueError(f"control.far: values must lie in the domain's far range [{lo}, {hi}]")

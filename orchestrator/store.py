@@ -2,7 +2,8 @@
 
 Layout (documented in docs/store.md)::
 
-    /                      attrs: format, study, strategy, seed, config (JSON), written
+    /                      attrs: format, study, strategy, seed, config (JSON), written,
+                           provenance (JSON: versions, git commit, config hash)
     /doe                   one row per finished job (ok or failed), in finishing order
         z (n,6) y (n,4; NaN when failed) job_id iteration attempt worker wall_s
         status ("ok"|"failed") failure_class message
@@ -29,6 +30,7 @@ import json
 import os
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -114,6 +116,7 @@ class TrajectoryArrays:
     attrs: dict[str, Any] = field(default_factory=dict)
     band_lo: NDArray[np.float64] | None = None
     band_hi: NDArray[np.float64] | None = None
+    dense: NDArray[np.float64] | None = None  # (N-1, 5, 4) interpolants (rk45.DenseSolution)
 
 
 @dataclass
@@ -144,6 +147,7 @@ class StudyRecord:
     stop_message: str = ""
     reference: TrajectoryArrays | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    provenance: dict[str, Any] = field(default_factory=dict)  # orchestrator/provenance.py
     # job id -> {lease token: worker id} of the pending jobs' leases (journal only)
     leases: dict[str, dict[str, str]] = field(default_factory=dict)
 
@@ -169,6 +173,8 @@ def write_trajectory(group: h5py.Group, traj: TrajectoryArrays) -> None:
     if traj.band_lo is not None and traj.band_hi is not None:
         group.create_dataset("band_lo", data=traj.band_lo)
         group.create_dataset("band_hi", data=traj.band_hi)
+    if traj.dense is not None:
+        group.create_dataset("dense", data=traj.dense)
     for key, value in traj.attrs.items():
         group.attrs[key] = value
 
@@ -183,6 +189,7 @@ def read_trajectory(group: h5py.Group) -> TrajectoryArrays:
         attrs={k: _plain(v) for k, v in group.attrs.items()},
         band_lo=group["band_lo"][()] if "band_lo" in group else None,
         band_hi=group["band_hi"][()] if "band_hi" in group else None,
+        dense=group["dense"][()] if "dense" in group else None,
     )
 
 
@@ -275,6 +282,7 @@ def _write_snapshot_file(tmp: Path, record: StudyRecord) -> None:
                 "config": record.config_json,
                 "written": time.time(),
                 "extra": json.dumps(record.extra),
+                "provenance": json.dumps(record.provenance),
             }
         )
         _write_doe(f.create_group("doe"), record.doe)
@@ -324,6 +332,7 @@ def read_snapshot(path: str | Path) -> StudyRecord:
             config_json=_plain(f.attrs["config"]),
             doe=_read_doe(f["doe"]),
             extra=json.loads(_plain(f.attrs.get("extra", "{}"))),
+            provenance=json.loads(_plain(f.attrs.get("provenance", "{}"))),
         )
         for name in sorted(f["iterations"]):
             g = f["iterations"][name]
@@ -363,7 +372,10 @@ def load_study(path: str | Path) -> StudyRecord:
     journal = journal_path(path)
     for number, event in enumerate(read_journal(journal, strict=True), start=1):
         try:
-            kind, job_id = event["event"], str(event["job_id"])
+            kind = event["event"]
+            if kind not in ("submitted", "leased", "finished"):
+                continue  # an event kind of a later version: not ours to judge
+            job_id = str(event["job_id"])
             if kind == "submitted":
                 z = np.asarray(event["z"], float).reshape(N_Z)
                 submitted[job_id] = (z, int(event["iteration"]))
@@ -500,15 +512,23 @@ class StudyStore:
             )
 
     def submitted(self, job_id: str, z: NDArray[np.float64], iteration: int) -> None:
+        self.submitted_many([(job_id, z, iteration)])
+
+    def submitted_many(self, jobs: Sequence[tuple[str, NDArray[np.float64], int]]) -> None:
+        """Journal jobs (job id, z, iteration) as submitted with one fsync (group commit)."""
         with self.lock:
-            self.record.pending[job_id] = (np.asarray(z, float), iteration)
+            for job_id, z, iteration in jobs:
+                self.record.pending[job_id] = (np.asarray(z, float), iteration)
             self.journal.append(
-                {
-                    "event": "submitted",
-                    "job_id": job_id,
-                    "z": list(map(float, z)),
-                    "iteration": iteration,
-                }
+                *(
+                    {
+                        "event": "submitted",
+                        "job_id": job_id,
+                        "z": list(map(float, z)),
+                        "iteration": iteration,
+                    }
+                    for job_id, z, iteration in jobs
+                )
             )
 
     def finished(self, *rows: DoeRow) -> list[DoeRow]:

@@ -5,7 +5,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from altraj.orchestrator.commands.common_args import add_config_argument, print_json
+from altraj.orchestrator.commands.common_args import (
+    add_config_argument,
+    config_from_args,
+    print_json,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -16,10 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from altraj.orchestrator.config import load_config
     from altraj.orchestrator.reference import compute_reference, save_reference, state_summary
 
-    config = load_config(args.config)
+    config = config_from_args(args)
     ref = compute_reference(config)
     traj = ref.trajectory
     summary = {
@@ -29,6 +32,9 @@ def run(args: argparse.Namespace) -> int:
         "wall_s": ref.wall_s,
         "t_final": float(traj.t[-1]),
         "status": ref.status,
+        "rtol": traj.attrs["rtol"],
+        "production_exact_calls": ref.production_exact_calls,
+        "metric_floor": ref.floor,
         "initial": state_summary(traj.t, traj.states, traj.z, 0),
         "final": state_summary(traj.t, traj.states, traj.z, -1),
     }
@@ -38,17 +44,24 @@ def run(args: argparse.Namespace) -> int:
         from altraj.orchestrator.plots import plot_reference
 
         plot_reference(traj, args.plot)
+    summary["out"], summary["plot"] = args.out, args.plot
     if args.json:
         print_json(summary)
     else:
         i, f = summary["initial"], summary["final"]
         print(
             f"reference: {summary['steps']} steps, {ref.rhs_evaluations} RHS evaluations, "
-            f"{ref.exact_calls} exact calls, {ref.wall_s:.2f} s wall; ended by {ref.status}\n"
+            f"{ref.exact_calls} exact calls at rtol {traj.attrs['rtol']:.3g}, "
+            f"{ref.wall_s:.2f} s wall; ended by {ref.status}\n"
+            f"  production tolerances: {ref.production_exact_calls} exact calls; metric floor "
+            f"(production vs reference) {ref.floor['error_pct']:.2e} %\n"
             f"  t = {i['t_s']:.1f} s: h = {i['h_m'] / 1e3:.2f} km, M = {i['mach']:.3f}, "
             f"gamma = {i['gamma_deg']:.2f} deg, m = {i['mass_kg']:.1f} kg\n"
             f"  t = {f['t_s']:.1f} s: h = {f['h_m'] / 1e3:.2f} km, M = {f['mach']:.3f}, "
             f"gamma = {f['gamma_deg']:.2f} deg, m = {f['mass_kg']:.1f} kg",
             file=sys.stdout,
         )
+        for label, path in (("trajectory", args.out), ("plot", args.plot)):
+            if path:
+                print(f"  {label}: {path}")
     return 0

@@ -3,12 +3,23 @@
 from __future__ import annotations
 
 import argparse
+import socket
+import sys
 from pathlib import Path
 
 from altraj.common.errors import UserError
 from altraj.common.logs import add_logging_arguments, configure_logging
-from altraj.common.session import add_transport_arguments, transport_from_args, warn_if_exposed
-from altraj.orchestrator.commands.common_args import add_config_argument, print_json
+from altraj.common.session import (
+    TransportConfig,
+    add_transport_arguments,
+    transport_from_args,
+    warn_if_exposed,
+)
+from altraj.orchestrator.commands.common_args import (
+    add_config_argument,
+    config_from_args,
+    print_json,
+)
 from altraj.orchestrator.commands.study import (
     add_study_overrides,
     apply_overrides,
@@ -69,15 +80,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def resolve_reference(
-    option: str | None, config: StudyConfig, out: Path
+    option: str | None, config: StudyConfig, out: Path, quiet: bool = False
 ) -> TrajectoryArrays | None:
     """The reference trajectory named by ``--reference`` (None, 'auto' or a file)."""
-    from altraj.orchestrator.reference import cached_reference, load_reference
+    from altraj.orchestrator.commands.output import announced_reference
+    from altraj.orchestrator.reference import load_reference
 
     if option is None:
         return None
     if option == "auto":
-        return cached_reference(config, out.resolve().parent)
+        return announced_reference(config, out.resolve().parent, quiet)
     return load_reference(option)
 
 
@@ -101,8 +113,23 @@ def untrimmable(store: StudyStore) -> None:
         )
 
 
+def _announce(args: argparse.Namespace, transport: TransportConfig, out: Path, done: int) -> None:
+    """The first line on stderr, once the router listens: where, which study, which store."""
+    if args.quiet:
+        return
+    resumed = f" (resumed: {done} exact calls done)" if args.resume else ""
+    host = socket.gethostname()
+    endpoint = transport.listen[0].replace("0.0.0.0", host).replace("[::]", host)
+    print(
+        f"altraj orchestrator: study {args.study!r} listening on {', '.join(transport.listen)}, "
+        f"store {out}{resumed}\n"
+        f"  workers: altraj worker --connect {endpoint} --study {args.study}",
+        file=sys.stderr,
+        flush=True,
+    )
+
+
 def run(args: argparse.Namespace) -> int:
-    from altraj.orchestrator.config import load_config
     from altraj.orchestrator.dispatcher import DispatcherConfig
     from altraj.orchestrator.service import open_store, serve_study
 
@@ -128,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
             )
         config = resumed_config(args, stored.config_json, str(out))
     else:
-        config = apply_overrides(load_config(args.config), args)
+        config = apply_overrides(config_from_args(args), args)
     transport = transport_from_args(args, mode="router")
     warn_if_exposed(transport)
     store = open_store(out, config, args.study, args.resume)
@@ -144,8 +171,9 @@ def run(args: argparse.Namespace) -> int:
                 reconnect_grace_s=args.reconnect_grace,
             ),
             queue_allowance=args.queue,
-            reference=resolve_reference(args.reference, config, out),
+            reference=resolve_reference(args.reference, config, out, args.quiet),
             on_progress=None if args.quiet else progress_printer,
+            on_ready=lambda study: _announce(args, transport, out, len(store.record.doe)),
         )
     except BaseException:
         store.close()

@@ -4,22 +4,33 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
-import sys
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from altraj.common.errors import UserError
-from altraj.orchestrator.commands.common_args import add_config_argument, print_json
-from altraj.orchestrator.config import StudyConfig, load_config, parse_config
-from altraj.orchestrator.study import StudySummary
+from altraj.orchestrator.commands.common_args import (
+    add_config_argument,
+    config_from_args,
+    print_json,
+)
+from altraj.orchestrator.commands.output import (
+    ProgressPrinter,
+    announced_reference,
+    print_summary,
+)
+from altraj.orchestrator.config import StudyConfig, parse_config
+
+if TYPE_CHECKING:  # the loop imports scipy (~0.5 s): not for --help or a bad argument
+    from altraj.orchestrator.study import StudySummary
 
 
 def add_study_overrides(parser: argparse.ArgumentParser) -> None:
     """--strategy, --mode, --seed, --budget: override the config's values."""
-    parser.add_argument("--strategy", choices=["gp", "random", "none"], help="infill strategy")
+    parser.add_argument(
+        "--strategy", help="infill strategy: gp (the paper's), random, none, or another registered"
+    )
     parser.add_argument(
         "--mode",
         choices=["sync", "async"],
@@ -60,14 +71,17 @@ def apply_overrides(config: StudyConfig, args: argparse.Namespace) -> StudyConfi
 
 def resumed_config(args: argparse.Namespace, config_json: str, source: str) -> StudyConfig:
     """A resumed study's stored config with the command-line overrides (e.g. a larger
-    ``--budget`` to extend a study that stopped on its budget); ``--config`` is refused."""
-    if args.config:
-        raise UserError("--config cannot be combined with --resume: a study keeps its config")
+    ``--budget`` to extend a study that stopped on its budget); ``--config`` and
+    ``--scenario`` are refused."""
+    if args.config or getattr(args, "scenario", None):
+        raise UserError(
+            "--config/--scenario cannot be combined with --resume: a study keeps its config"
+        )
     stored = parse_config(json.loads(config_json), source)
     strategy = stored.infill.strategy
     if getattr(args, "strategy", None) not in (None, strategy):
         raise UserError(f"--strategy: the study in {source} is a {strategy!r} study")
-    if strategy == "none" and getattr(args, "budget", None) is not None:
+    if stored.infill.offline and getattr(args, "budget", None) is not None:
         raise UserError("--budget: an offline ('none') study is one DoE; start a new one")
     return apply_overrides(stored, args)
 
@@ -103,33 +117,14 @@ def cache_dir(out: str | None) -> Path:
     return Path(base) / "altraj"
 
 
-def progress_printer(event: dict[str, Any]) -> None:
-    """One line per iteration on stderr: iteration, calls, max std, trajectory change."""
-    if event["event"] != "iteration":
-        return
-    change = event["change"]
-    change_s = "-" if change is None or math.isinf(change) else f"{change:.2e}"
-    std = " ".join(f"{s:.2e}" for s in event["max_std"])
-    err = ""
-    if "alt_mean_pct" in event:
-        err = f"  err h {event['alt_mean_pct']:.3f}% M {event['mach_mean_pct']:.3f}%"
-    filled = min(20, round(20 * event["calls"] / max(event["budget"], 1)))
-    bar = "#" * filled + "." * (20 - filled)
-    print(
-        f"iter {event['iteration']:3d}  [{bar}] {event['calls']:4d}/{event['budget']} calls  "
-        f"max std [{std}]  "
-        f"change {change_s}  t_end {event['t_end_s']:.1f} s{err}",
-        file=sys.stderr,
-        flush=True,
-    )
+progress_printer = ProgressPrinter()  # the progress table on stderr (commands/output.py)
 
 
 def run(args: argparse.Namespace) -> int:
     from altraj.orchestrator.evaluator import LocalEvaluator
-    from altraj.orchestrator.reference import cached_reference, load_reference
+    from altraj.orchestrator.reference import exact_model, load_reference
     from altraj.orchestrator.store import StudyStore
     from altraj.orchestrator.study import Study, new_record
-    from altraj.worker.models.representative import evaluate_point
 
     if args.resume:
         if not args.out:
@@ -137,20 +132,22 @@ def run(args: argparse.Namespace) -> int:
         store = StudyStore.resume(args.out)
         config = resumed_config(args, store.record.config_json, args.out)
     else:
-        config = apply_overrides(load_config(args.config), args)
+        config = apply_overrides(config_from_args(args), args)
         store = None
         if args.out:
             writable_store(args.out, args.force)  # before the reference is computed
     reference = (
         load_reference(args.reference)
         if args.reference
-        else cached_reference(config, cache_dir(args.out))
+        else announced_reference(config, cache_dir(args.out), args.quiet)
     )
     if not args.resume and args.out:  # only now: a failed start leaves no empty store
         store = StudyStore.create(writable_store(args.out, args.force), new_record(config))
     study = Study(
         config,
-        LocalEvaluator(evaluate_point, max_attempts=config.failures.max_attempts),
+        LocalEvaluator(
+            exact_model(config).evaluate_point, max_attempts=config.failures.max_attempts
+        ),
         store=store,
         reference=reference,
         on_progress=None if args.quiet else progress_printer,
@@ -166,19 +163,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def summary_dict(summary: StudySummary) -> dict[str, Any]:
-    """The JSON summary of a study (``--json``)."""
+    """The JSON summary of a study (``--json``): the run, the error against the
+    reference after the last iteration, its history per iteration (``error_history``),
+    the headline ``calls_to_accuracy`` (exact calls to get and stay below 0.1, 0.01,
+    0.001 % of the larger of the altitude and Mach mean errors; null where not reached)
+    and the metric's floor (``metric_floor``); docs/benchmarks.md, "Accuracy"."""
     return asdict(summary)
-
-
-def print_summary(summary: StudySummary, out: str | None) -> None:
-    """A short human summary on stdout."""
-    err = summary.error_vs_reference or {}
-    where = f"; store {out}" if out else ""
-    print(
-        f"study ({summary.strategy}, seed {summary.seed}): {summary.exact_calls} exact calls "
-        f"({summary.failed_calls} failed), {summary.iterations} iterations, "
-        f"{summary.wall_s:.1f} s{where}\n  stopped by {summary.stop_reason}: "
-        f"{summary.stop_message}\n  error vs reference: altitude "
-        f"{err.get('alt_mean_pct', float('nan')):.4f} %, Mach "
-        f"{err.get('mach_mean_pct', float('nan')):.4f} %"
-    )

@@ -41,6 +41,7 @@ from altraj.common.keys import PREFIX, check_name
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
 PASSWORD_ENV = "ALTRAJ_ZENOH_PASSWORD"
+ANNOUNCE_WAIT_S = 3.0  # a client says what it waits for once opening takes this long
 _SECRET_KEYS = ("transport/auth/usrpwd/password",)
 
 
@@ -494,7 +495,7 @@ def open_until(
 
     thread = threading.Thread(target=opener, name="altraj-open", daemon=True)
     thread.start()
-    thread.join(timeout=1.0)
+    thread.join(timeout=ANNOUNCE_WAIT_S)
     if thread.is_alive() and not stop.is_set():
         limit = "" if timeout_s is None else f" (up to {timeout_s:g} s, --connect-timeout)"
         print(f"altraj: waiting for {what} at {where}{limit}", file=sys.stderr, flush=True)

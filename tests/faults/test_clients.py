@@ -7,10 +7,11 @@ from __future__ import annotations
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import pytest
 from fault_cluster import FaultCluster
-from zenoh_cluster import free_endpoint
+from zenoh_cluster import free_endpoint, wait_for
 
 from altraj.common.processes import altraj_command
 
@@ -31,18 +32,22 @@ def test_monitor_once_with_no_router_exits_nonzero_within_15_s() -> None:
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-def test_monitor_and_worker_waiting_for_a_router_stop_on_a_signal(signum: int) -> None:
+def test_monitor_and_worker_waiting_for_a_router_stop_on_a_signal(
+    signum: int, tmp_path: Path
+) -> None:
     """A monitor and a worker waiting for an absent router say so, and stop on the
     signal within two seconds without a traceback."""
     endpoint = free_endpoint()
-    procs = [
-        subprocess.Popen(
-            altraj_command(*args, "--connect", endpoint), stderr=subprocess.PIPE, text=True
-        )
-        for args in (("monitor", "--study", "x"), ("worker", "--study", "x"))
-    ]
+    logs = [tmp_path / "monitor.err", tmp_path / "worker.err"]
+    procs = []
+    for args, log in zip(
+        (("monitor", "--study", "x"), ("worker", "--study", "x")), logs, strict=True
+    ):
+        with log.open("wb") as err:
+            procs.append(subprocess.Popen(altraj_command(*args, "--connect", endpoint), stderr=err))
     try:
-        time.sleep(3.0)
+        said = "waiting for the Zenoh router at"
+        wait_for(lambda: all(said in log.read_text() for log in logs), 30, "both to say so")
         assert [p.poll() for p in procs] == [None, None]
         for proc in procs:
             proc.send_signal(signum)
@@ -50,9 +55,8 @@ def test_monitor_and_worker_waiting_for_a_router_stop_on_a_signal(signum: int) -
         for proc in procs:
             proc.wait(timeout=5)
         assert time.monotonic() - start < 2.0
-        for proc in procs:
-            err = proc.stderr.read()
-            assert "waiting for the Zenoh router at" in err and "Traceback" not in err, err
+        for log in logs:
+            assert "Traceback" not in log.read_text(), log.read_text()
     finally:
         for proc in procs:
             proc.kill()

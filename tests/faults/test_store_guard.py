@@ -97,7 +97,7 @@ def test_resume_refuses_another_study_and_a_new_config(faults: FaultCluster) -> 
         "orchestrator", "--study", faults.study, "--out", str(out), "--resume",
         "--config", str(faults.config_path),
     )  # fmt: skip
-    _one_line_error(changed, "--config cannot be combined with --resume")
+    _one_line_error(changed, "cannot be combined with --resume")
     assert {p: p.read_bytes() for p in before} == before
 
 

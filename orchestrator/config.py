@@ -219,7 +219,7 @@ class InfillConfig(_Section):
     strategy: str = Field("gp", description="a registered infill strategy (core/strategies.py)")
     mode: Literal["sync", "async"] = "sync"
     initial_points: int = Field(20, ge=2)
-    seed: int = 0
+    seed: int = Field(0, ge=0)
     candidate_step_s: float = Field(
         0.5, gt=0, description="spacing [s] of the infill candidates along the trajectory"
     )

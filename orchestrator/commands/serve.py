@@ -9,7 +9,12 @@ from pathlib import Path
 
 from altraj.common.errors import UserError
 from altraj.common.logs import add_logging_arguments, configure_logging
-from altraj.common.session import TransportConfig, add_transport_arguments, transport_from_args
+from altraj.common.session import (
+    TransportConfig,
+    add_transport_arguments,
+    transport_from_args,
+    warn_if_exposed,
+)
 from altraj.orchestrator.commands.common_args import (
     add_config_argument,
     config_from_args,
@@ -24,7 +29,7 @@ from altraj.orchestrator.commands.study import (
     summary_dict,
 )
 from altraj.orchestrator.config import StudyConfig
-from altraj.orchestrator.store import TrajectoryArrays
+from altraj.orchestrator.store import StudyStore, TrajectoryArrays
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -54,6 +59,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="leases per job before it is reported failed (default 3)",
     )
     parser.add_argument(
+        "--reconnect-grace",
+        type=float,
+        default=10.0,
+        metavar="SECONDS",
+        help="how long a worker whose link dropped keeps its job, and how long a resumed "
+        "job waits for the live worker of its last lease (default 10)",
+    )
+    parser.add_argument(
         "--queue",
         type=int,
         default=0,
@@ -78,6 +91,26 @@ def resolve_reference(
     if option == "auto":
         return announced_reference(config, out.resolve().parent, quiet)
     return load_reference(option)
+
+
+def discard_store(out: Path) -> None:
+    """Delete a store this run created and recorded nothing in (and its journal)."""
+    from altraj.orchestrator.store import journal_path
+
+    for path in (out, journal_path(out)):
+        path.unlink(missing_ok=True)
+
+
+def untrimmable(store: StudyStore) -> None:
+    """A study that ran out of infill because its surrogate trajectory cannot be trimmed
+    failed, it did not converge: say so in one line (exit 2), like ``altraj study``."""
+    record = store.record
+    last = record.iterations[-1].trajectory.attrs if record.iterations else {}
+    if record.stop_reason == "exhausted" and last.get("status") == "no_trim":
+        raise UserError(
+            f"the trajectory cannot be trimmed in this domain after {len(record.doe)} exact "
+            f"calls: {last.get('message', '')} (the store {store.path} keeps them)"
+        )
 
 
 def _announce(args: argparse.Namespace, transport: TransportConfig, out: Path, done: int) -> None:
@@ -107,16 +140,25 @@ def run(args: argparse.Namespace) -> int:
     if not args.resume and out.exists():
         raise UserError(f"{out} exists: pass --resume to continue it, or another --out")
     bad_attempts = args.max_attempts is not None and args.max_attempts < 1
-    if args.lease <= 0 or bad_attempts or args.queue < 0:
-        raise UserError("--lease must be > 0, --max-attempts >= 1 and --queue >= 0")
+    if args.lease <= 0 or bad_attempts or args.queue < 0 or not args.reconnect_grace >= 0:
+        raise UserError(
+            "--lease must be > 0, --max-attempts >= 1, --queue >= 0 and --reconnect-grace >= 0"
+        )
     if args.resume:
         from altraj.orchestrator.store import load_study
 
-        config = resumed_config(args, load_study(out).config_json, str(out))
+        stored = load_study(out)
+        if stored.study != args.study:
+            raise UserError(
+                f"--resume: {out} holds study {stored.study!r}, not {args.study!r} "
+                f"(pass --study {stored.study} to continue it, or another --out)"
+            )
+        config = resumed_config(args, stored.config_json, str(out))
     else:
         config = apply_overrides(config_from_args(args), args)
-    store = open_store(out, config, args.study, args.resume)
     transport = transport_from_args(args, mode="router")
+    warn_if_exposed(transport)
+    store = open_store(out, config, args.study, args.resume)
     try:
         summary = serve_study(
             config,
@@ -126,14 +168,20 @@ def run(args: argparse.Namespace) -> int:
             dispatcher_config=DispatcherConfig(
                 lease_s=args.lease,
                 max_attempts=args.max_attempts or config.failures.max_attempts,  # None: config
+                reconnect_grace_s=args.reconnect_grace,
             ),
             queue_allowance=args.queue,
             reference=resolve_reference(args.reference, config, out, args.quiet),
             on_progress=None if args.quiet else progress_printer,
             on_ready=lambda study: _announce(args, transport, out, len(store.record.doe)),
         )
-    finally:
+    except BaseException:
         store.close()
+        if not args.resume and not store.record.doe:
+            discard_store(out)  # a failed start: the corrected command must not be refused
+        raise
+    store.close()
+    untrimmable(store)
     if args.json:
         print_json({**summary_dict(summary), "out": str(out)})
     else:

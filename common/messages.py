@@ -23,8 +23,8 @@ from pydantic import (
     model_validator,
 )
 
+from altraj.common.failures import FailureClass
 from altraj.common.keys import NAME_PATTERN
-from altraj.worker.adapters.base import FailureClass
 
 SCHEMA_VERSION = 1
 MAX_PAYLOAD_BYTES = 1 << 20  # 1 MiB: checked before any parsing
@@ -86,7 +86,7 @@ class NoJob(Message):
 
 
 class Failure(BaseModel):
-    """A classified failure of one evaluation (see altraj.worker.adapters.base)."""
+    """A classified failure of one evaluation (see altraj.common.failures)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
     failure_class: FailureClass

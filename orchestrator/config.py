@@ -182,6 +182,42 @@ class FailureConfig(_Section):
     transient: FailureAction = "drop"
     permanent: FailureAction = "drop"
     invalid_output: FailureAction = "drop"
+    # failure-aware infill (orchestrator/core/failures.py, docs/adapters.md)
+    avoid_radius: float = Field(
+        0.02, ge=0, description="no infill within this unit-cube distance of a failed point"
+    )
+    failure_model: Literal["kde", "none"] = "kde"
+    kde_bandwidth: float = Field(0.02, gt=0, description="unit-cube kernel width of the model")
+    kde_threshold: float = Field(0.5, gt=0, lt=1, description="avoid where P(fail) exceeds it")
+
+
+class PlausibilityConfig(_Section):
+    """The gate every result passes before it enters the DoE
+    (orchestrator/core/plausibility.py, docs/adapters.md "Plausibility gate").
+
+    Bounds [lo, hi] per output; unset ones take the physics defaults of
+    :func:`altraj.orchestrator.core.plausibility.default_bounds`. A result is an
+    outlier when an output lies more than ``outlier_sigma`` predictive standard
+    deviations from the current surrogate (checked once the surrogate has at least
+    ``outlier_min_points`` points); ``outlier_policy`` ``reevaluate`` runs it once
+    more (kept if the code reproduces it), ``quarantine`` drops it, ``accept`` keeps it.
+    """
+
+    cd: tuple[float, float] | None = None
+    cl: tuple[float, float] | None = None
+    cm: tuple[float, float] | None = None
+    mdot_air_kg_s: tuple[float, float] | None = None
+    outlier_sigma: float = Field(12.0, gt=0)
+    outlier_min_points: int = Field(12, ge=2)
+    outlier_policy: Literal["reevaluate", "quarantine", "accept"] = "reevaluate"
+
+    @model_validator(mode="after")
+    def _ordered(self) -> PlausibilityConfig:
+        for name in ("cd", "cl", "cm", "mdot_air_kg_s"):
+            pair = getattr(self, name)
+            if pair is not None and not pair[0] < pair[1]:
+                raise ValueError(f"{name}: lower bound {pair[0]} must be below {pair[1]}")
+        return self
 
 
 class StopConfig(_Section):
@@ -229,6 +265,7 @@ class StudyConfig(_Section):
     surrogate: SurrogateConfig = SurrogateConfig()
     infill: InfillConfig = InfillConfig()
     failures: FailureConfig = FailureConfig()
+    plausibility: PlausibilityConfig = PlausibilityConfig()
     stop: StopConfig = StopConfig()
 
     @model_validator(mode="after")

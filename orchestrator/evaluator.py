@@ -12,12 +12,13 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
-from altraj.worker.adapters.base import AdapterFailure, FailureClass, checked_output
+from altraj.common.failures import FailureClass
+from altraj.worker.adapters.base import AdapterFailure, split_output
 
 
 @dataclass(frozen=True)
@@ -25,7 +26,9 @@ class EvaluationResult:
     """The outcome of one job: outputs on success, a classified failure otherwise.
 
     ``y`` is (4,) = (CD, CL, Cm, mdot_air [kg/s]) when ``ok``; ``wall_s`` is the
-    worker's wall time for the evaluation [s].
+    worker's wall time for the evaluation [s]; ``adapter`` is the identity of the
+    adapter that computed it ("name version config-hash", docs/adapters.md) and
+    ``diagnostics`` the extra keys the code reported (JSON scalars).
     """
 
     job_id: str
@@ -37,6 +40,8 @@ class EvaluationResult:
     failure_class: FailureClass | None = None
     message: str = ""
     log_tail: str = ""
+    adapter: str = ""
+    diagnostics: dict[str, Any] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -78,12 +83,14 @@ class LocalEvaluator:
     other exception is classified ``permanent`` with its message. A ``transient``
     failure is retried until ``max_attempts`` attempts were made (as the worker pool
     does). ``slots`` is the number of concurrent workers it pretends to have (for
-    pool-filling logic). ``calls`` counts every attempt.
+    pool-filling logic). ``calls`` counts every attempt. ``adapter`` is the identity
+    recorded with every result (``altraj study --adapter`` passes the adapter's).
     """
 
-    function: Callable[[NDArray[np.float64]], NDArray[np.float64]]
+    function: Callable[[NDArray[np.float64]], Any]
     slots: int = 1
     max_attempts: int = 1
+    adapter: str = ""
     _queue: deque[tuple[str, NDArray[np.float64]]] = field(default_factory=deque)
     calls: int = 0
 
@@ -105,8 +112,16 @@ class LocalEvaluator:
         start = time.perf_counter()
         cls, message, log_tail = FailureClass.PERMANENT, "", ""
         try:
-            y = checked_output(self.function(z))
-            return EvaluationResult(job_id, z, y, attempt, wall_s=time.perf_counter() - start)
+            y, diagnostics = split_output(self.function(z))
+            return EvaluationResult(
+                job_id,
+                z,
+                y,
+                attempt,
+                wall_s=time.perf_counter() - start,
+                adapter=self.adapter,
+                diagnostics=diagnostics,
+            )
         except AdapterFailure as exc:
             cls, message, log_tail = exc.failure_class, exc.message, exc.log_tail
         except Exception as exc:  # the exact code's own error: this point cannot be computed
@@ -120,6 +135,7 @@ class LocalEvaluator:
             failure_class=cls,
             message=message,
             log_tail=log_tail,
+            adapter=self.adapter,
         )
 
     def pending(self) -> list[str]:

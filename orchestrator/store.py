@@ -5,7 +5,8 @@ Layout (documented in docs/store.md)::
     /                      attrs: format, study, strategy, seed, config (JSON), written
     /doe                   one row per finished job (ok or failed), in finishing order
         z (n,6) y (n,4; NaN when failed) job_id iteration attempt worker wall_s
-        status ("ok"|"failed") failure_class message
+        status ("ok"|"failed") failure_class message log_tail
+        adapter (name version config-hash) diagnostics (JSON object per row)
     /iterations/NNNN       one group per iteration of the loop
         t (N,) states (N,5) z (N,6) std (N,4)  selected_z (k,6) selected_job_ids (k,)
         band_lo band_hi (N,3), when a trajectory band was computed (docs/band.md)
@@ -60,6 +61,8 @@ class DoeRow:
     failure_class: str = ""
     message: str = ""
     log_tail: str = ""
+    adapter: str = ""  # "name version config-hash" of the adapter that computed it
+    diagnostics: dict[str, Any] = field(default_factory=dict)  # extra keys (JSON-able)
 
     @property
     def ok(self) -> bool:
@@ -78,6 +81,8 @@ class DoeRow:
             "failure_class": self.failure_class,
             "message": self.message,
             "log_tail": self.log_tail,
+            "adapter": self.adapter,
+            "diagnostics": self.diagnostics,
         }
 
     @classmethod
@@ -94,6 +99,8 @@ class DoeRow:
             failure_class=str(e.get("failure_class", "")),
             message=str(e.get("message", "")),
             log_tail=str(e.get("log_tail", "")),
+            adapter=str(e.get("adapter", "")),
+            diagnostics=dict(e.get("diagnostics") or {}),
         )
 
 
@@ -205,6 +212,9 @@ def _write_doe(group: h5py.Group, rows: list[DoeRow]) -> None:
     group.create_dataset("failure_class", data=[r.failure_class for r in rows], dtype=_STR)
     group.create_dataset("message", data=[r.message for r in rows], dtype=_STR)
     group.create_dataset("log_tail", data=[r.log_tail for r in rows], dtype=_STR)
+    group.create_dataset("adapter", data=[r.adapter for r in rows], dtype=_STR)
+    diagnostics = [json.dumps(r.diagnostics, allow_nan=False) for r in rows]
+    group.create_dataset("diagnostics", data=diagnostics, dtype=_STR)
 
 
 def _read_doe(group: h5py.Group) -> list[DoeRow]:
@@ -214,6 +224,9 @@ def _read_doe(group: h5py.Group) -> list[DoeRow]:
     z, y = group["z"][()], group["y"][()]
     ids, workers, status = strings("job_id"), strings("worker"), strings("status")
     classes, messages, tails = strings("failure_class"), strings("message"), strings("log_tail")
+    n = len(ids)  # stores written before these columns existed have none
+    adapters = strings("adapter") if "adapter" in group else [""] * n
+    diagnostics = strings("diagnostics") if "diagnostics" in group else ["{}"] * n
     return [
         DoeRow(
             job_id=ids[i],
@@ -226,6 +239,8 @@ def _read_doe(group: h5py.Group) -> list[DoeRow]:
             failure_class=classes[i],
             message=messages[i],
             log_tail=tails[i],
+            adapter=adapters[i],
+            diagnostics=json.loads(diagnostics[i]),
         )
         for i in range(len(ids))
     ]

@@ -19,6 +19,8 @@ every idle worker busy with batch points conditioned on the ones in flight).
 from __future__ import annotations
 
 import dataclasses
+import json
+import logging
 import threading
 import time
 from collections.abc import Callable
@@ -40,9 +42,16 @@ from altraj.orchestrator.core.band import (
     sample_trajectories,
 )
 from altraj.orchestrator.core.doe import adapted_lhs
+from altraj.orchestrator.core.failures import avoid_mask
 from altraj.orchestrator.core.gp import GPBank
 from altraj.orchestrator.core.infill import DEDUP_TOL, select_batch, select_gp, select_random
 from altraj.orchestrator.core.metrics import mean_relative_error_pct, resample_held
+from altraj.orchestrator.core.plausibility import (
+    OutputBounds,
+    bounds_with_overrides,
+    default_bounds,
+    outlier_reason,
+)
 from altraj.orchestrator.core.stopping import StagnationMonitor, StopDecision
 from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
 from altraj.orchestrator.evaluator import EvaluationResult, Evaluator
@@ -58,6 +67,34 @@ GRID_POINTS = 201  # common time grid of the stagnation rule
 TRIM_SWEEP = 5  # elevator settings offered for infill where the surrogate cannot trim
 
 ProgressSink = Callable[[dict[str, Any]], None]
+
+log = logging.getLogger("altraj.orchestrator.study")
+
+# failure_class of rows the plausibility gate took out of the DoE (docs/adapters.md)
+IMPLAUSIBLE, OUTLIER, REFUSED = "implausible", "outlier", "wrong_adapter"
+
+
+class Cancelled(BaseException):  # not an error: a stop request during a decision
+    """Raised inside a surrogate integration when a stop was requested."""
+
+
+class _CancellableProvider:
+    """The surrogate as the dynamics see it, checking for a stop request at every
+    evaluation (every RK45 stage and trim iteration), so that SIGTERM ends a long or
+    stuck integration within a fraction of a second."""
+
+    def __init__(self, inner: Any, stop: threading.Event) -> None:
+        self.inner, self.stop = inner, stop
+
+    def evaluate(self, z: NDArray[np.float64]) -> NDArray[np.float64]:
+        if self.stop.is_set():
+            raise Cancelled
+        return self.inner.evaluate(z)
+
+    def pitching_moment(self, z: NDArray[np.float64]) -> NDArray[np.float64]:
+        if self.stop.is_set():
+            raise Cancelled
+        return self.inner.pitching_moment(z)
 
 
 class StudyAborted(UserError):
@@ -118,8 +155,10 @@ class Study:
         store: StudyStore | None = None,
         reference: TrajectoryArrays | None = None,
         on_progress: ProgressSink | None = None,
+        adapter: str = "",
     ) -> None:
         self.config = config
+        self.adapter = adapter  # the declared adapter's identity ("" accepts any)
         self.evaluator = evaluator
         self.store = store
         self.record = store.record if store is not None else (record or new_record(config))
@@ -142,6 +181,12 @@ class Study:
         self._abort_reason: str | None = None
         self._lock = store.lock if store is not None else threading.RLock()
         self._last: IterationRecord | None = None
+        p = config.plausibility
+        self.bounds: OutputBounds = bounds_with_overrides(
+            default_bounds(self.domain, config.vehicle.reference_area_m2),
+            (p.cd, p.cl, p.cm, p.mdot_air_kg_s),
+        )
+        self._reevaluate: list[tuple[NDArray[np.float64], str]] = []  # (z, suspect job id)
 
     # -- control and status (called from other threads) ---------------------------------
     def request_stop(self) -> None:
@@ -228,17 +273,29 @@ class Study:
     def record_result(self, result: EvaluationResult) -> None:
         """Record a finished job (idempotent by job id; durable before it returns)."""
         _, iteration = self.record.pending.get(result.job_id, (result.z, -1))
+        y, failure_class, message = result.y, str(result.failure_class or ""), result.message
+        diagnostics = dict(result.diagnostics)
+        refused, gate = self._refusal(result), REFUSED
+        if refused is None and y is not None:
+            refused, gate = self.bounds.violation(y), IMPLAUSIBLE
+        if refused is not None:
+            failure_class = gate
+            if y is not None:
+                diagnostics["rejected_y"] = str([float(v) for v in y])
+            y, message = None, refused
         row = DoeRow(
             job_id=result.job_id,
             z=np.asarray(result.z, float),
-            y=None if result.y is None else np.asarray(result.y, float),
+            y=None if y is None else np.asarray(y, float),
             iteration=iteration,
             attempt=result.attempt,
             worker=result.worker,
             wall_s=result.wall_s,
-            failure_class=str(result.failure_class or ""),
-            message=result.message,
+            failure_class=failure_class,
+            message=message,
             log_tail=result.log_tail,
+            adapter=result.adapter,
+            diagnostics=diagnostics,
         )
         if self.store is not None:
             new = self.store.finished(row)
@@ -249,6 +306,10 @@ class Study:
         else:
             new = []
         for r in new:
+            if not r.ok:
+                log.warning(
+                    "job %s failed (%s) on %s: %s", r.job_id, r.failure_class, r.worker, r.message
+                )
             if not r.ok and self._failure_action(r.failure_class) == "abort":
                 self.abort(
                     f"job {r.job_id} failed ({r.failure_class}) and the policy for that "
@@ -261,7 +322,15 @@ class Study:
                 failure_class=r.failure_class,
                 message=r.message,
                 log_tail=r.log_tail[-2000:],
+                adapter=r.adapter,
+                diagnostics=r.diagnostics,
             )
+
+    def _refusal(self, result: EvaluationResult) -> str | None:
+        """Why a result computed by another adapter than the study's is not data."""
+        if not self.adapter or not result.adapter or result.adapter == self.adapter:
+            return None
+        return f"computed by adapter {result.adapter!r}, the study declares {self.adapter!r}"
 
     def _collect_all(self) -> None:
         """Wait until every submitted job has returned (the synchronous iteration)."""
@@ -295,17 +364,26 @@ class Study:
         self._collect_all()
 
     def _fit_and_fly(self) -> IterationRecord:
+        self._screen_outliers()
         Z, Y = self.record.ok_arrays()
         t0 = time.perf_counter()
         self.bank.fit(Z, Y, warm_start=self.config.surrogate.warm_start)
         t1 = time.perf_counter()
-        traj = self._with_finite_inputs(integrate_trajectory(self.config, self.bank))
+        surrogate = _CancellableProvider(self.bank, self._stop_requested)
+        traj = self._with_finite_inputs(integrate_trajectory(self.config, surrogate))
         variance = self.bank.predict_variance(traj.z)
         t2 = time.perf_counter()
         arrays = trajectory_arrays(traj, np.sqrt(np.maximum(variance, 0.0)))
         self._fly_band(traj, arrays)
         grid_values = resample_held(self.grid, traj.t, traj.z[:, [IDX_H, IDX_MACH]])
-        change = self.monitor.update(grid_values)
+        no_new_data = bool(self.record.iterations) and len(Z) == self.record.extra.get("ok_fit")
+        if no_new_data:  # the new points all failed: the same fit is not "stagnation"
+            change = float("inf")
+            arrays.attrs["no_new_data"] = "every point since the last fit failed"
+            self.record.extra["no_new_data"] = self.record.extra.get("no_new_data", 0) + 1
+        else:
+            change = self.monitor.update(grid_values)
+        self.record.extra["ok_fit"] = len(Z)
         self.record.extra["stagnation"] = self.monitor.state_dict()
         it = IterationRecord(
             index=len(self.record.iterations),
@@ -321,6 +399,43 @@ class Study:
         if self.reference is not None:
             arrays.attrs.update(reference_errors(self.reference, arrays))
         return it
+
+    def _screen_outliers(self) -> None:
+        """Check the results that arrived since the last fit against that fit (the
+        plausibility gate's outlier test, docs/adapters.md). A suspect row leaves the
+        DoE (class ``outlier``); with policy ``reevaluate`` its point is queued for one
+        more evaluation, and a re-evaluation that reproduces the suspect value is kept
+        (the code means it; the surrogate was wrong)."""
+        p = self.config.plausibility
+        with self._lock:
+            start = int(self.record.extra.get("screened", 0))
+            rows = self.record.doe[start:]
+            self.record.extra["screened"] = len(self.record.doe)
+            if p.outlier_policy == "accept" or not self.bank.fitted:
+                return
+            if self.bank.n_train < p.outlier_min_points:
+                return
+            repeats: dict[str, str] = self.record.extra.setdefault("reevaluations", {})
+            by_id = {r.job_id: r for r in self.record.doe}
+            for row in (r for r in rows if r.ok):
+                z = row.z.reshape(1, -1)
+                mean = self.bank.predict_mean(z)[0]
+                variance = self.bank.predict_variance(z)[0]
+                reason = outlier_reason(row.y, mean, variance, p.outlier_sigma)
+                if reason is None:
+                    continue
+                original = by_id.get(repeats.get(row.job_id, ""))
+                if original is not None:
+                    suspect = np.array(json.loads(original.diagnostics.get("rejected_y", "[]")))
+                    if suspect.shape == row.y.shape and np.allclose(suspect, row.y, rtol=1e-6):
+                        row.diagnostics["reproduces"] = original.job_id
+                        continue  # the code gives the same value again: it is data
+                row.diagnostics["rejected_y"] = str([float(v) for v in row.y])
+                row.y, row.failure_class, row.message = None, OUTLIER, reason
+                log.warning("job %s quarantined: %s", row.job_id, reason)
+                if p.outlier_policy == "reevaluate" and original is None:
+                    self._reevaluate.append((row.z.copy(), row.job_id))
+                self._emit("job_rejected", job_id=row.job_id, message=reason)
 
     def _fly_band(self, traj: Trajectory, arrays: TrajectoryArrays) -> None:
         """The trajectory band (docs/band.md), when the stop rule needs one or
@@ -373,8 +488,34 @@ class Study:
         rows = [r.z for r in self.record.doe] + [z for z, _ in self._pending_items().values()]
         return np.array(rows).reshape(-1, 6)
 
+    def _feasible(
+        self, z_k: NDArray[np.float64], variance: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The candidates off the failed points' neighbourhood and out of the regions the
+        failure model predicts to fail (orchestrator/core/failures.py). Final transient
+        failures (a node, not the point) do not count; rejected results do."""
+        f = self.config.failures
+        failed = [r.z for r in self.record.doe if not r.ok and r.failure_class != "transient"]
+        if not failed:
+            return z_k, variance
+        ok = [r.z for r in self.record.doe if r.ok]
+        avoid = avoid_mask(
+            z_k,
+            np.array(failed),
+            np.array(ok).reshape(-1, 6),
+            self.domain,
+            radius=f.avoid_radius,
+            bandwidth=f.kde_bandwidth if f.failure_model == "kde" else None,
+            threshold=f.kde_threshold,
+        )
+        if avoid.any():
+            log.info(
+                "infill: %d of %d candidates near failed points left out", avoid.sum(), avoid.size
+            )
+        return z_k[~avoid], variance[~avoid]
+
     def _select(self, it: IterationRecord) -> NDArray[np.float64]:
-        z_k, variance = self._candidates(it)
+        z_k, variance = self._feasible(*self._candidates(it))
         known = self._known_inputs()
         _, chosen = select_gp(z_k, variance, known, self.domain, DEDUP_TOL)
         if self.config.infill.strategy == "random":
@@ -409,12 +550,22 @@ class Study:
         if self.record.stop_reason:
             return self.summary()
         self.record.config_json = self.config.model_dump_json()
-        if self.config.infill.strategy == "none":
-            decision = self._run_offline()
-        elif self.config.infill.mode == "async":
-            decision = self._run_async()
-        else:
-            decision = self._run_active()
+        try:
+            if self.config.infill.strategy == "none":
+                decision = self._run_offline()
+            elif self.config.infill.mode == "async":
+                decision = self._run_async()
+            else:
+                decision = self._run_active()
+        except Cancelled:
+            decision = StopDecision("stopped", "stopped on request (during a decision)")
+        skipped = int(self.record.extra.get("no_new_data", 0))
+        if skipped:
+            decision = StopDecision(
+                decision.reason,
+                f"{decision.message}; {skipped} iteration(s) whose new points all failed "
+                "did not count toward stagnation",
+            )
         self.record.stop_reason, self.record.stop_message = decision.reason or "", decision.message
         if self.store is not None:
             self.store.flush()
@@ -445,7 +596,7 @@ class Study:
             it = self._fit_and_fly()
             decision = self._decide()
             points = np.empty((0, 6)) if decision.stop else self._select(it)
-            if not decision.stop and len(points) == 0:
+            if not decision.stop and len(points) == 0 and not self._reevaluate:
                 decision = StopDecision("exhausted", "no new infill point off the known ones")
             if decision.stop:
                 self._append_iteration(it)
@@ -476,16 +627,24 @@ class Study:
                 if k == 0:
                     continue  # stop requested: the next decision says so
             points = self._select_batch(it, k) if k else np.empty((0, 6))
-            if len(points) == 0 and not self.record.pending:
+            if len(points) == 0 and not self.record.pending and not self._reevaluate:
                 self._append_iteration(it)
                 return StopDecision("exhausted", "no new infill point off the known ones")
             self._dispatch_infill(it, points)
             self._wait_for_any()
 
     def _dispatch_infill(self, it: IterationRecord, points: NDArray[np.float64]) -> None:
-        """Journal the iteration's infill points, record the iteration, then send them."""
+        """Journal the iteration's infill points (after the re-evaluations of suspect
+        results, within the budget), record the iteration, then send them."""
+        repeats, self._reevaluate = self._reevaluate, []
+        room = max(self.config.stop.budget - self.calls - len(self.record.pending), 0)
+        again = np.array([z for z, _ in repeats]).reshape(-1, 6)
+        points = np.vstack([again, np.asarray(points).reshape(-1, 6)])[:room]
         it.selected_z = points
         it.selected_job_ids = self._register(points, f"it{it.index:04d}", it.index + 1)
+        mapping = self.record.extra.setdefault("reevaluations", {})
+        for job_id, (_, original) in zip(it.selected_job_ids, repeats, strict=False):
+            mapping[job_id] = original
         self._append_iteration(it)
         self._send(it.selected_job_ids)
 
@@ -493,7 +652,7 @@ class Study:
         pending = np.array([z for z, _ in self._pending_items().values()]).reshape(-1, 6)
         done = np.array([r.z for r in self.record.doe]).reshape(-1, 6)
         _, chosen = select_batch(
-            self._candidates(it)[0],
+            self._feasible(*self._candidates(it))[0],
             k,
             self.bank.conditioned_variance,
             done,

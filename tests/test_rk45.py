@@ -181,8 +181,8 @@ def test_blow_up_fails_like_scipy():
     def f(t, y):
         return y**2
 
-    ref = solve_ivp(f, (0, 2), [1.0], method="RK45")
-    sol = integrate(no_aux(f), 0, [1.0], 2, rtol=1e-3, atol=1e-6)
+    ref = solve_ivp(f, (0, 2), [1.0], method="RK45")  # scipy has no absolute step floor
+    sol = integrate(no_aux(f), 0, [1.0], 2, rtol=1e-3, atol=1e-6, min_step=0.0)
     assert ref.status == -1
     assert sol.status == "failed" and isinstance(sol.error, StepSizeTooSmall)
     np.testing.assert_allclose(sol.t, ref.t, rtol=1e-12)

@@ -44,6 +44,10 @@ MIN_FACTOR = 0.2
 MAX_FACTOR = 10.0
 ERROR_EXPONENT = -1.0 / 5.0  # -1 / (error estimator order 4 + 1)
 EPS = float(np.finfo(float).eps)
+# Absolute step floor of :func:`integrate`, as a fraction of the whole span: near t = 0
+# ten spacings of floats at t is ~1e-322 s, so a stiff or garbage right-hand side
+# could shrink the step forever (issue 16 saw h ~ 4e-24 s at t ~ 2e-18 s, 100 % CPU).
+MIN_STEP_FRACTION = 1e-12
 
 # Dormand-Prince 5(4) tableau, written as in scipy so that the floats are identical.
 C = np.array([0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1])
@@ -88,7 +92,8 @@ P = np.array(  # dense output, Shampine's optimum c_6
 
 
 class StepSizeTooSmall(ArithmeticError):
-    """The step size fell below ten spacings of floating-point numbers at t."""
+    """The step size fell below ten spacings of floating-point numbers at t, or below
+    the stepper's absolute ``min_step``."""
 
 
 def rms_norm(x: NDArray[np.float64]) -> float:
@@ -132,6 +137,7 @@ class DormandPrince45:
         atol: float | Sequence[float],
         max_step: float = math.inf,
         first_step: float | None = None,
+        min_step: float = 0.0,
     ) -> None:
         if not t_final > t0:
             raise ValueError(f"t_final = {t_final} must exceed t0 = {t0}")
@@ -144,6 +150,7 @@ class DormandPrince45:
         self.rtol = max(float(rtol), 100 * EPS)  # scipy's floor on rtol
         self.atol = np.broadcast_to(np.asarray(atol, dtype=float), self.y.shape)
         self.max_step = float(max_step)
+        self.min_step = float(min_step)  # absolute floor [units of t]
         self.nfev = 0
         self.rejected = 0
         self.t_old: float | None = None
@@ -192,7 +199,7 @@ class DormandPrince45:
         the stepper at its last accepted step.
         """
         t = self.t
-        min_step = 10 * abs(np.nextafter(t, math.inf) - t)
+        min_step = max(10 * abs(np.nextafter(t, math.inf) - t), self.min_step)
         h_abs = min(max(self.h_abs, min_step), self.max_step)
         rejected = False
         while True:
@@ -290,6 +297,7 @@ def integrate(
     guards: Sequence[Guard] = (),
     catch: tuple[type[BaseException], ...] = (),
     breakpoints: Sequence[float] = (),
+    min_step: float | None = None,
 ) -> Solution:
     """Integrate y' = f(t, y) from t0 to t_final, stopping at the first failed guard.
 
@@ -303,8 +311,12 @@ def integrate(
     more evaluations each), because an embedded error estimate across a kink is
     wrong and makes the result converge erratically with the tolerance (Hairer,
     Norsett & Wanner, Solving ODEs I, Sec. II.6, "discontinuities").
+
+    ``min_step`` is an absolute floor on the step (default :data:`MIN_STEP_FRACTION`
+    of the span): a step that would have to be smaller ends the integration "failed".
     """
     y0 = np.array(y0, dtype=float)
+    floor = MIN_STEP_FRACTION * (t_final - t0) if min_step is None else float(min_step)
     g_old = [guard(t0, y0) for guard in guards]
     ts, ys, auxs = [float(t0)], [y0], [None]
     for i, g in enumerate(g_old):
@@ -312,7 +324,9 @@ def integrate(
             return Solution(np.array(ts), np.array(ys), auxs, "event", i, None, 0, 0)
     first_end = min([float(b) for b in breakpoints if t0 < b < t_final] + [t_final])
     try:
-        stepper = DormandPrince45(fun, t0, y0, first_end, rtol=rtol, atol=atol, max_step=max_step)
+        stepper = DormandPrince45(
+            fun, t0, y0, first_end, rtol=rtol, atol=atol, max_step=max_step, min_step=floor
+        )
     except catch as exc:
         return Solution(np.array(ts), np.array(ys), auxs, "failed", None, exc, 1, 0)
     auxs[0] = stepper.aux
@@ -346,6 +360,7 @@ def integrate(
                     rtol=rtol,
                     atol=atol,
                     max_step=max_step,
+                    min_step=floor,
                 )
             except catch as exc:
                 return solution("failed", None, exc)

@@ -11,19 +11,26 @@ three classes (DESIGN.md, "Inside worker/"):
 
 from __future__ import annotations
 
-from enum import StrEnum
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
 from altraj.common.domain import N_Y, Y_NAMES
+from altraj.common.failures import FailureClass
 
-
-class FailureClass(StrEnum):
-    TRANSIENT = "transient"
-    PERMANENT = "permanent"
-    INVALID_OUTPUT = "invalid_output"
+__all__ = [
+    "Adapter",
+    "AdapterFailure",
+    "FailureClass",
+    "Outputs",
+    "checked_output",
+    "clean_diagnostics",
+    "split_output",
+]
 
 
 class AdapterFailure(Exception):
@@ -43,7 +50,8 @@ class Adapter(Protocol):
     name: str
 
     def evaluate(self, z: NDArray[np.float64], *, job_id: str, attempt: int) -> NDArray[np.float64]:
-        """z (6,) -> y (4,) = (CD, CL, Cm, mdot_air [kg/s]); raises AdapterFailure."""
+        """z (6,) -> y (4,) = (CD, CL, Cm, mdot_air [kg/s]), or an :class:`Outputs` (y plus
+        diagnostics); raises AdapterFailure."""
         ...
 
     def close(self) -> None:
@@ -70,3 +78,43 @@ def checked_output(y: object) -> NDArray[np.float64]:
     if bad:
         raise AdapterFailure(FailureClass.INVALID_OUTPUT, f"non-finite output: {', '.join(bad)}")
     return arr
+
+
+MAX_DIAGNOSTICS = 64  # keys kept per result
+MAX_DIAGNOSTIC_CHARS = 256  # per string value
+
+Scalar = str | int | float | bool
+
+
+@dataclass(frozen=True)
+class Outputs:
+    """What an adapter may return instead of a bare y: y (4,) plus diagnostics, extra
+    named values the code reported (residual drift, cell count, ...) that are stored
+    with the result (docs/adapters.md, "Diagnostics") but never enter the surrogate."""
+
+    y: NDArray[np.float64]
+    diagnostics: dict[str, Scalar] = field(default_factory=dict)
+
+
+def clean_diagnostics(values: Mapping[str, object]) -> dict[str, Scalar]:
+    """JSON-safe diagnostics: at most :data:`MAX_DIAGNOSTICS` scalar entries; a
+    non-finite float becomes its text (``"nan"``), a long string is cut, anything that
+    is not a scalar (lists, objects) becomes its JSON-ish text, cut likewise."""
+    clean: dict[str, Scalar] = {}
+    for key, value in list(values.items())[:MAX_DIAGNOSTICS]:
+        name = str(key)[:64]
+        if isinstance(value, bool | int):
+            clean[name] = value if abs(int(value)) < 2**53 else str(value)
+        elif isinstance(value, float):
+            clean[name] = value if math.isfinite(value) else str(value)
+        else:
+            clean[name] = str(value)[:MAX_DIAGNOSTIC_CHARS]
+    return clean
+
+
+def split_output(out: object) -> tuple[NDArray[np.float64], dict[str, Scalar]]:
+    """(y, diagnostics) of what an adapter's ``evaluate`` returned (a y or an
+    :class:`Outputs`); y checked by :func:`checked_output`."""
+    if isinstance(out, Outputs):
+        return checked_output(out.y), clean_diagnostics(out.diagnostics)
+    return checked_output(out), {}

@@ -112,6 +112,7 @@ class Result(Message):
     wall_s: float = Field(ge=0, allow_inf_nan=False)
     want_job: bool = False
     capabilities: dict[str, Scalar] = Field(default_factory=dict)
+    diagnostics: dict[str, Scalar] = Field(default_factory=dict, max_length=64)
 
     @model_validator(mode="after")
     def _exactly_one_outcome(self) -> Result:

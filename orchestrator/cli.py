@@ -30,6 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "study": ("altraj.orchestrator.commands.study", "one in-process active-learning study"),
     "report": ("altraj.orchestrator.commands.report", "figures and a summary page of a study"),
     "adapters": ("altraj.worker.adapters.listing", "list built-in and plugin adapters"),
+    "adapter": ("altraj.orchestrator.commands.adapter_check", "check an adapter on one point"),
     "bench": ("altraj.bench.cli", "benchmarks (model, decision, robustness, dispatch, speedup)"),
 }
 

@@ -718,4 +718,6 @@ def _evaluation_result(result: Result, z: tuple[float, ...]) -> EvaluationResult
         failure_class=None if failure is None else failure.failure_class,
         message="" if failure is None else failure.message,
         log_tail="" if failure is None else failure.log_tail,
+        adapter=str(result.capabilities.get("adapter_id", "")),
+        diagnostics=dict(result.diagnostics),
     )

@@ -17,8 +17,9 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from altraj.common.domain import IDX_CM
 from altraj.common.failures import FailureClass
-from altraj.worker.adapters.base import AdapterFailure, split_output
+from altraj.worker.adapters.base import Adapter, AdapterFailure, split_output
 
 
 @dataclass(frozen=True)
@@ -79,7 +80,8 @@ class Evaluator(Protocol):
 class LocalEvaluator:
     """Evaluates submitted points in-process, one at a time, in submission order.
 
-    ``function`` maps z (6,) -> y (4,); it may raise :class:`AdapterFailure`, and any
+    ``function`` maps z (6,) -> y (4,), or is an adapter (whose ``evaluate`` then gets
+    the job id and attempt, as on a worker); it may raise :class:`AdapterFailure`, and any
     other exception is classified ``permanent`` with its message. A ``transient``
     failure is retried until ``max_attempts`` attempts were made (as the worker pool
     does). ``slots`` is the number of concurrent workers it pretends to have (for
@@ -87,7 +89,7 @@ class LocalEvaluator:
     recorded with every result (``altraj study --adapter`` passes the adapter's).
     """
 
-    function: Callable[[NDArray[np.float64]], Any]
+    function: Callable[[NDArray[np.float64]], Any] | Adapter
     slots: int = 1
     max_attempts: int = 1
     adapter: str = ""
@@ -112,7 +114,11 @@ class LocalEvaluator:
         start = time.perf_counter()
         cls, message, log_tail = FailureClass.PERMANENT, "", ""
         try:
-            y, diagnostics = split_output(self.function(z))
+            if isinstance(self.function, Adapter):
+                out = self.function.evaluate(z, job_id=job_id, attempt=attempt)
+            else:
+                out = self.function(z)
+            y, diagnostics = split_output(out)
             return EvaluationResult(
                 job_id,
                 z,
@@ -146,3 +152,43 @@ class LocalEvaluator:
 
     def close(self) -> None:
         self._queue.clear()
+
+
+class ExactModelError(RuntimeError):
+    """The exact model failed during a direct integration (the reference)."""
+
+
+class AdapterProvider:
+    """An adapter as the dynamics' :class:`~altraj.orchestrator.core.aero.AeroProvider`:
+    the exact model in the loop of the direct reference (``altraj reference
+    --adapter``). Each row is one job (ids ``ref-000001``...); a transient failure is
+    retried up to ``max_attempts`` times, any other failure ends the integration
+    with :class:`ExactModelError` (a direct trajectory cannot skip a point)."""
+
+    def __init__(self, adapter: Adapter, max_attempts: int = 3) -> None:
+        self.adapter = adapter
+        self.max_attempts = max_attempts
+        self.calls = 0
+
+    def _one(self, z: NDArray[np.float64]) -> NDArray[np.float64]:
+        self.calls += 1
+        job_id = f"ref-{self.calls:06d}"
+        for attempt in range(1, self.max_attempts + 1):
+            try:
+                y, _ = split_output(self.adapter.evaluate(z, job_id=job_id, attempt=attempt))
+                return y
+            except AdapterFailure as exc:
+                if exc.failure_class is not FailureClass.TRANSIENT or attempt == self.max_attempts:
+                    raise ExactModelError(
+                        f"exact model failed ({exc.failure_class}) at z = {z.tolist()}: "
+                        f"{exc.message}"
+                    ) from None
+        raise AssertionError("unreachable")
+
+    def evaluate(self, z: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(n, 6) -> (n, 4), one job per row."""
+        return np.array([self._one(row) for row in np.atleast_2d(z)])
+
+    def pitching_moment(self, z: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(n, 6) -> (n,) Cm (all four outputs are computed: an exact call is one call)."""
+        return self.evaluate(z)[:, IDX_CM]

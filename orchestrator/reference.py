@@ -19,7 +19,7 @@ import numpy as np
 
 from altraj.common.errors import UserError
 from altraj.orchestrator.config import StudyConfig
-from altraj.orchestrator.core.aero import CountingProvider
+from altraj.orchestrator.core.aero import AeroProvider, CountingProvider
 from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
 from altraj.orchestrator.store import TrajectoryArrays, read_trajectory, write_trajectory
 from altraj.worker.models.representative import RepresentativeModel
@@ -51,9 +51,12 @@ def as_arrays(traj: Trajectory) -> TrajectoryArrays:
     return TrajectoryArrays(t=traj.t, states=traj.states, z=traj.z)
 
 
-def compute_reference(config: StudyConfig, cost_s: float = 0.0) -> ReferenceRun:
-    """Integrate the scenario with the exact representative model."""
-    provider = CountingProvider(RepresentativeModel(cost_s=cost_s))
+def compute_reference(
+    config: StudyConfig, cost_s: float = 0.0, exact: AeroProvider | None = None
+) -> ReferenceRun:
+    """Integrate the scenario with the exact model: the representative one, or
+    ``exact`` (e.g. an adapter, ``altraj reference --adapter``)."""
+    provider = CountingProvider(RepresentativeModel(cost_s=cost_s) if exact is None else exact)
     start = time.perf_counter()
     traj = integrate_trajectory(config, provider)
     wall = time.perf_counter() - start

@@ -44,12 +44,15 @@ def serve_study(
     reference: TrajectoryArrays | None = None,
     on_progress: Callable[[dict[str, Any]], None] | None = None,
     on_ready: Callable[[Study], None] | None = None,
+    adapter: str = "",
 ) -> StudySummary:
     """Run ``config``'s study on whatever workers join ``transport``; returns its summary.
 
     SIGTERM / SIGINT ask the study to stop (jobs in flight are still collected);
     a ``stop`` on the control key does the same. ``on_ready(study)`` is called once
     the dispatcher serves (e.g. to start a watchdog that may ``study.abort(...)``).
+    ``adapter`` is the identity the study declares (docs/adapters.md): workers with
+    another refuse to join, results computed by another are not data.
     """
     with ExitStack() as stack:
         session = open_session(transport)
@@ -71,7 +74,14 @@ def serve_study(
             if on_progress is not None:
                 on_progress(event)
 
-        study = Study(config, evaluator, store=store, reference=reference, on_progress=publish)
+        study = Study(
+            config,
+            evaluator,
+            store=store,
+            reference=reference,
+            on_progress=publish,
+            adapter=adapter,
+        )
         holder["study"] = study
         for job_id, (z, _) in store.record.pending.items():
             evaluator.submit(job_id, z)  # resume: same ids, before the workers pull

@@ -158,10 +158,15 @@ class Study:
         adapter: str = "",
     ) -> None:
         self.config = config
-        self.adapter = adapter  # the declared adapter's identity ("" accepts any)
         self.evaluator = evaluator
         self.store = store
         self.record = store.record if store is not None else (record or new_record(config))
+        declared = self.record.extra.get("adapter", "")
+        if adapter and declared and adapter != declared:
+            raise UserError(f"the study declares adapter {declared!r}, not {adapter!r}")
+        self.adapter = adapter or declared  # the declared adapter's identity ("": any)
+        if self.adapter:
+            self.record.extra["adapter"] = self.adapter
         self.reference = reference
         if reference is not None:
             self.record.reference = reference
@@ -230,6 +235,7 @@ class Study:
             "trajectory_change": None if last is None or np.isinf(last.change) else last.change,
             "max_std": None if last is None else last.max_std.tolist(),
             "stop_reason": self.record.stop_reason or None,
+            "adapter": self.adapter,
         }
 
     # -- bookkeeping --------------------------------------------------------------------

@@ -23,11 +23,8 @@ import signal
 import socket
 import threading
 import time
-import tomllib
 import traceback
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from importlib import import_module
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -47,6 +44,7 @@ from altraj.common.messages import (
     MessageError,
     NoJob,
     Result,
+    Status,
     decode,
     decode_job_reply,
 )
@@ -56,8 +54,13 @@ from altraj.common.session import (
     open_session,
     transport_from_args,
 )
-from altraj.worker.adapters.base import Adapter, AdapterFailure, FailureClass, checked_output
-from altraj.worker.adapters.registry import UnknownAdapterError, load_adapter
+from altraj.worker.adapters.base import Adapter, AdapterFailure, FailureClass, split_output
+from altraj.worker.adapters.isolated import IsolatedAdapter
+from altraj.worker.adapters.spec import (
+    AdapterSpec,
+    add_adapter_arguments,
+    spec_from_args,
+)
 
 log = logging.getLogger("altraj.worker")
 
@@ -67,8 +70,8 @@ RESULT_TIMEOUT_S = 10.0
 BACKOFF_MIN_S, BACKOFF_MAX_S = 0.05, 2.0
 
 
-class AdapterLoadError(UserError):
-    """The adapter named on the command line cannot be built."""
+class AdapterMismatch(UserError):
+    """The study declares another adapter than this worker's."""
 
 
 class Abandon(BaseException):  # a second stop signal, not an error
@@ -85,6 +88,14 @@ class WorkerOptions:
     adapter_options: dict[str, Any] = field(default_factory=dict)
     worker_id: str = ""
     drain: bool = False
+    adapter_base_dir: str = ""  # where relative adapter option paths are taken from
+    cores_per_job: int = 1
+    job_timeout_s: float | None = None  # in-process adapters run in a killable child
+
+    @property
+    def spec(self) -> AdapterSpec:
+        base = Path(self.adapter_base_dir) if self.adapter_base_dir else Path.cwd()
+        return AdapterSpec(self.adapter, dict(self.adapter_options), base)
 
     def __post_init__(self) -> None:
         StudyKeys(self.study)
@@ -98,18 +109,25 @@ def default_worker_id() -> str:
     return f"{host or 'worker'}-{os.getpid()}"
 
 
-def build_adapter(name: str, options: dict[str, Any]) -> Adapter:
-    """A registered adapter by name, or ``module.path:factory`` called with ``options``."""
-    try:
-        if ":" in name:
-            module_name, _, attr = name.partition(":")
-            factory: Callable[[dict[str, Any]], Adapter] = getattr(import_module(module_name), attr)
-            return factory(dict(options))
-        return load_adapter(name, options)
-    except UserError:
-        raise
-    except (UnknownAdapterError, ImportError, AttributeError) as exc:
-        raise AdapterLoadError(f"cannot load adapter {name!r}: {exc}") from None
+def build_adapter(
+    spec: AdapterSpec, *, cores: int = 1, job_timeout_s: float | None = None, worker_id: str = ""
+) -> Adapter:
+    """A worker's adapter, its factory given the context it declares; with a job
+    timeout, an in-process adapter runs in a child process killed at the timeout (the
+    command adapter has its own ``timeout_s``, which kills the solver's process group)."""
+    context = {"base_dir": spec.base_dir, "cores": cores, "worker_id": worker_id}
+    if job_timeout_s is None or spec.name == "command":
+        return spec.build(**context)
+    spec.build(**context).close()  # check the options here: a mistake is one line now
+    return IsolatedAdapter(spec.name, spec.options, context, timeout_s=job_timeout_s)
+
+
+def check_job_limits(cores: int, timeout_s: float | None) -> None:
+    """``--cores-per-job`` and ``--job-timeout`` values, or a one-line UserError."""
+    if cores < 1:
+        raise UserError(f"--cores-per-job must be at least 1, got {cores}")
+    if timeout_s is not None and not (timeout_s > 0 and np.isfinite(timeout_s)):
+        raise UserError(f"--job-timeout must be a finite number of seconds > 0, got {timeout_s}")
 
 
 class _StopSignals:
@@ -155,12 +173,15 @@ class Worker:
         self.worker_id = options.worker_id or default_worker_id()
         self.adapter = adapter
         self.stop = stop
+        self.adapter_id = options.spec.identity
         self.capabilities: dict[str, str | int | float | bool] = {
             "adapter": getattr(adapter, "name", options.adapter),
+            "adapter_id": self.adapter_id,
             "host": socket.gethostname(),
             "pid": os.getpid(),
         }
         self.jobs_done = 0
+        self._adapter_checked = False
 
     def run(self) -> int:
         """Serve jobs until stopped (or, with drain, until no job is given); returns 0."""
@@ -183,12 +204,36 @@ class Worker:
                             backoff = min(2 * backoff, BACKOFF_MAX_S)
                         self.stop.wait(pause)
                         continue
+                if not self._adapter_checked:
+                    self._check_adapter()
                 ack = self._send(self._evaluate(job))
                 self.jobs_done += 1
                 job = ack.job
         finally:
             token.undeclare()
         return 0
+
+    def _check_adapter(self) -> None:
+        """Before the first job: raise :class:`AdapterMismatch` if the study declares
+        another adapter (name, version or config hash) than this worker's. A study
+        that declares none, or an orchestrator that does not answer, accepts any."""
+        for reply in self.session.get(self.keys.status, timeout=PULL_TIMEOUT_S):
+            if reply.ok is None:
+                continue
+            try:
+                status = decode(Status, reply.ok.payload.to_bytes())
+            except MessageError as exc:
+                log.error("unreadable status reply: %s", exc.reason)
+                continue
+            declared = status.study_status.get("adapter")
+            if isinstance(declared, str) and declared and declared != self.adapter_id:
+                raise AdapterMismatch(
+                    f"study {self.keys.study!r} declares adapter {declared!r}; this worker "
+                    f"runs {self.adapter_id!r} (start it with the study's --adapter and "
+                    "--adapter-config)"
+                )
+            self._adapter_checked = True
+            return
 
     def _pull(self) -> Job | NoJob | None:
         """One pull; None when no orchestrator answered (not up, or timed out)."""
@@ -207,20 +252,28 @@ class Worker:
     def _evaluate(self, job: Job) -> Result:
         """Run the adapter on ``job``; the result asks for the next job unless stopping."""
         start = time.perf_counter()
-        y, failure = None, None
+        y, failure, diagnostics = None, None, {}
         try:
             out = self.adapter.evaluate(np.array(job.z), job_id=job.job_id, attempt=job.attempt)
-            y = tuple(float(v) for v in checked_output(out))
+            values, diagnostics = split_output(out)
+            y = tuple(float(v) for v in values)
         except AdapterFailure as exc:
             failure = _failure(exc.failure_class, exc.message, exc.log_tail)
         except Exception as exc:  # the code's own error: this point cannot be computed
             failure = _failure(
                 FailureClass.PERMANENT, f"{type(exc).__name__}: {exc}", traceback.format_exc()
             )
+        wall_s = time.perf_counter() - start
         if failure is not None:
             log.warning(
-                "job %s failed (%s): %s", job.job_id, failure.failure_class, failure.message
+                "job %s failed (%s) after %.3g s: %s",
+                job.job_id,
+                failure.failure_class,
+                wall_s,
+                failure.message,
             )
+        else:
+            log.info("job %s attempt %d done in %.3g s", job.job_id, job.attempt, wall_s)
         return Result(
             job_id=job.job_id,
             lease_id=job.lease_id,
@@ -229,9 +282,10 @@ class Worker:
             z=job.z,
             y=y,
             failure=failure,
-            wall_s=time.perf_counter() - start,
+            wall_s=wall_s,
             want_job=not self.stop.is_set(),
             capabilities=self.capabilities,
+            diagnostics=diagnostics,
         )
 
     def _send(self, result: Result) -> Ack:
@@ -277,7 +331,12 @@ def run_worker(options: WorkerOptions) -> int:
     """Run one worker process to completion: adapter, session, token, loop; returns its status."""
     signals = _StopSignals()
     signals.install()
-    adapter = build_adapter(options.adapter, options.adapter_options)
+    adapter = build_adapter(
+        options.spec,
+        cores=options.cores_per_job,
+        job_timeout_s=options.job_timeout_s,
+        worker_id=options.worker_id or default_worker_id(),
+    )
     try:
         session = _open_unless_stopped(options.transport, signals.stop)
         if session is None:
@@ -323,17 +382,21 @@ def _open_unless_stopped(transport: TransportConfig, stop: threading.Event) -> z
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``altraj worker``."""
     parser.add_argument("--study", required=True, help="study name (key prefix altraj/<study>/)")
-    parser.add_argument(
-        "--adapter",
-        default="representative",
-        help="adapter name (see `altraj adapters`) or module.path:factory",
-    )
+    add_adapter_arguments(parser)
     parser.add_argument("--cost", type=float, metavar="SECONDS", help="adapter cost_s option")
     parser.add_argument(
-        "--adapter-config",
-        type=Path,
-        metavar="FILE.toml",
-        help="TOML file whose [adapter] table holds the adapter's options (docs/adapters.md)",
+        "--cores-per-job",
+        type=int,
+        default=1,
+        metavar="N",
+        help="cores one job uses ($cores in command templates; docs/adapters.md)",
+    )
+    parser.add_argument(
+        "--job-timeout",
+        type=float,
+        metavar="SECONDS",
+        help="wall-clock limit of one job for in-process adapters (python, plugins, the "
+        "built-in model): they then run in a child process killed at the limit",
     )
     parser.add_argument("--processes", type=int, default=1, metavar="N", help="worker processes")
     parser.add_argument("--drain", action="store_true", help="exit once no job is given")
@@ -342,37 +405,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_transport_arguments(parser)
 
 
-def adapter_options_from_file(path: Path) -> dict[str, Any]:
-    """The ``[adapter]`` table of a TOML file, plus ``base_dir`` = the file's folder
-    (relative paths in the table are relative to it)."""
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise UserError(f"--adapter-config {path}: no such file") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise UserError(f"--adapter-config {path}: cannot read it as TOML: {exc}") from None
-    table = data.get("adapter")
-    if not isinstance(table, dict):
-        raise UserError(f"--adapter-config {path}: needs an [adapter] table")
-    return {**table, "base_dir": str(path.resolve().parent)}
-
-
 def options_from_args(args: argparse.Namespace) -> WorkerOptions:
     """Validate the command line into :class:`WorkerOptions` (one-line UserError if bad)."""
     if args.processes < 1:
         raise UserError(f"--processes must be at least 1, got {args.processes}")
     if args.cost is not None and not (args.cost >= 0 and np.isfinite(args.cost)):
         raise UserError(f"--cost must be a finite number of seconds >= 0, got {args.cost}")
-    adapter_options = adapter_options_from_file(args.adapter_config) if args.adapter_config else {}
-    if args.cost is not None:
-        adapter_options["cost_s"] = args.cost
+    check_job_limits(args.cores_per_job, args.job_timeout)
+    spec = spec_from_args(args, **({} if args.cost is None else {"cost_s": args.cost}))
     return WorkerOptions(
         study=args.study,
         transport=transport_from_args(args, mode="client", lease_ms=WORKER_LEASE_MS),
-        adapter=args.adapter,
-        adapter_options=adapter_options,
+        adapter=spec.name,
+        adapter_options=spec.options,
         worker_id=args.worker_id,
         drain=args.drain,
+        adapter_base_dir=str(spec.base_dir),
+        cores_per_job=args.cores_per_job,
+        job_timeout_s=args.job_timeout,
     )
 
 

@@ -5,11 +5,14 @@ from __future__ import annotations
 import argparse
 import sys
 
+from altraj.common.errors import UserError
 from altraj.orchestrator.commands.common_args import add_config_argument, print_json
+from altraj.worker.adapters.spec import add_adapter_arguments, spec_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_argument(parser)
+    add_adapter_arguments(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     parser.add_argument("--out", metavar="FILE.h5", help="write the trajectory to HDF5")
     parser.add_argument("--plot", metavar="FILE.png", help="plot the trajectory (needs matplotlib)")
@@ -17,10 +20,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from altraj.orchestrator.config import load_config
+    from altraj.orchestrator.evaluator import AdapterProvider, ExactModelError
     from altraj.orchestrator.reference import compute_reference, save_reference, state_summary
 
     config = load_config(args.config)
-    ref = compute_reference(config)
+    spec = spec_from_args(args)
+    adapter = spec.build()
+    try:
+        exact = AdapterProvider(adapter, config.failures.max_attempts)
+        ref = compute_reference(config, exact=exact)
+    except ExactModelError as exc:
+        raise UserError(str(exc)) from None
+    finally:
+        adapter.close()
+    ref.trajectory.attrs["adapter"] = spec.identity
     traj = ref.trajectory
     summary = {
         "exact_calls": ref.exact_calls,

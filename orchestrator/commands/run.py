@@ -14,6 +14,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Sequence
 
 from altraj.common.errors import UserError
 from altraj.common.logs import add_logging_arguments, configure_logging
@@ -31,6 +32,7 @@ from altraj.orchestrator.commands.study import (
     writable_store,
 )
 from altraj.orchestrator.study import Study
+from altraj.worker.adapters.spec import add_adapter_arguments, spec_from_args
 
 WORKER_STOP_S = 30.0  # how long workers get to finish their job after SIGTERM
 
@@ -38,6 +40,7 @@ WORKER_STOP_S = 30.0  # how long workers get to finish their job after SIGTERM
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_argument(parser)
     add_study_overrides(parser)
+    add_adapter_arguments(parser)
     parser.add_argument("--workers", type=int, default=2, metavar="N", help="worker processes")
     parser.add_argument(
         "--cost",
@@ -70,9 +73,15 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def start_workers(n: int, endpoint: str, study: str, cost: float) -> list[subprocess.Popen]:
-    """N worker processes (started before this process opens any Zenoh session)."""
-    cmd = altraj_command("worker", "--connect", endpoint, "--study", study, "--cost", repr(cost))
+def start_workers(
+    n: int, endpoint: str, study: str, cost: float, adapter_args: Sequence[str] = ()
+) -> list[subprocess.Popen]:
+    """N worker processes (started before this process opens any Zenoh session): the
+    representative model (``cost``: its artificial cost per call [s]), or the adapter of
+    ``adapter_args`` (``--adapter NAME [--adapter-config FILE]``)."""
+    cmd = altraj_command("worker", "--connect", endpoint, "--study", study, *adapter_args)
+    if not adapter_args:
+        cmd += ["--cost", repr(cost)]
     return spawn([[*cmd, "--id", f"{study}-w{i}"] for i in range(n)])
 
 
@@ -105,8 +114,11 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--cost must be >= 0 seconds, got {args.cost}")
     configure_logging(args)
     config = apply_overrides(load_config(args.config), args)
+    builtin = args.adapter == "representative"
+    spec = spec_from_args(args, **({"cost_s": args.cost} if builtin else {}))
+    spec.build().close()  # a bad adapter option is one line here, not N worker tracebacks
     out = fresh_default("altraj-run") if args.out is None else writable_store(args.out, args.force)
-    reference = cached_reference(config, cache_dir(str(out)))
+    reference = cached_reference(config, cache_dir(str(out))) if builtin else None
     store = open_store(out, config, args.study, resume=False)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     if not args.quiet:
@@ -115,7 +127,10 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     os.environ.setdefault("ZENOH_LOG", "error")
-    workers = start_workers(args.workers, endpoint, args.study, args.cost)
+    adapter_args = [] if builtin else ["--adapter", spec.name]
+    if args.adapter_config is not None and not builtin:
+        adapter_args += ["--adapter-config", str(args.adapter_config.resolve())]
+    workers = start_workers(args.workers, endpoint, args.study, args.cost, adapter_args)
     try:
         summary = serve_study(
             config,
@@ -126,6 +141,7 @@ def run(args: argparse.Namespace) -> int:
             dispatcher_config=DispatcherConfig(max_attempts=config.failures.max_attempts),
             on_progress=None if args.quiet else progress_printer,
             on_ready=lambda study: watch_workers(workers, study),
+            adapter=spec.identity,
         )
     finally:
         stop_workers(workers)

@@ -19,6 +19,7 @@ from altraj.orchestrator.commands.study import (
 )
 from altraj.orchestrator.config import StudyConfig
 from altraj.orchestrator.store import TrajectoryArrays
+from altraj.worker.adapters.spec import add_adapter_arguments, spec_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,6 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="FILE.h5", help="study store (default: STUDY.h5)")
     parser.add_argument("--resume", action="store_true", help="continue the study in --out")
     add_study_overrides(parser)
+    add_adapter_arguments(parser, default=None)
     parser.add_argument(
         "--reference",
         metavar="FILE.h5|auto",
@@ -79,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
     from altraj.orchestrator.service import open_store, serve_study
 
     configure_logging(args)
+    declared = spec_from_args(args).identity if args.adapter else ""  # before any store
     out = Path(args.out or f"{args.study}.h5")
     if args.resume and not out.exists():
         raise UserError(f"--resume: no study store at {out}")
@@ -107,6 +110,7 @@ def run(args: argparse.Namespace) -> int:
             queue_allowance=args.queue,
             reference=resolve_reference(args.reference, config, out),
             on_progress=None if args.quiet else progress_printer,
+            adapter=declared,
         )
     finally:
         store.close()

@@ -15,6 +15,7 @@ from altraj.common.errors import UserError
 from altraj.orchestrator.commands.common_args import add_config_argument, print_json
 from altraj.orchestrator.config import StudyConfig, load_config, parse_config
 from altraj.orchestrator.study import StudySummary
+from altraj.worker.adapters.spec import add_adapter_arguments, spec_from_args
 
 
 def add_study_overrides(parser: argparse.ArgumentParser) -> None:
@@ -32,6 +33,7 @@ def add_study_overrides(parser: argparse.ArgumentParser) -> None:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_argument(parser)
     add_study_overrides(parser)
+    add_adapter_arguments(parser)
     parser.add_argument("--out", metavar="FILE.h5", help="study store (HDF5 + journal)")
     parser.add_argument("--resume", action="store_true", help="continue the study in --out")
     add_force_argument(parser)
@@ -127,7 +129,6 @@ def run(args: argparse.Namespace) -> int:
     from altraj.orchestrator.reference import cached_reference, load_reference
     from altraj.orchestrator.store import StudyStore
     from altraj.orchestrator.study import Study, new_record
-    from altraj.worker.models.representative import evaluate_point
 
     if args.resume:
         if not args.out:
@@ -141,19 +142,30 @@ def run(args: argparse.Namespace) -> int:
             if args.out
             else None
         )
-    reference = (
+    spec = spec_from_args(args)
+    builtin = spec.name == "representative"
+    reference = (  # a direct reference of the user's code costs thousands of its calls
         load_reference(args.reference)
         if args.reference
         else cached_reference(config, cache_dir(args.out))
+        if builtin
+        else None
     )
-    study = Study(
-        config,
-        LocalEvaluator(evaluate_point, max_attempts=config.failures.max_attempts),
-        store=store,
-        reference=reference,
-        on_progress=None if args.quiet else progress_printer,
-    )
-    summary = study.run()
+    adapter = spec.build()
+    try:
+        study = Study(
+            config,
+            LocalEvaluator(
+                adapter, max_attempts=config.failures.max_attempts, adapter=spec.identity
+            ),
+            store=store,
+            reference=reference,
+            on_progress=None if args.quiet else progress_printer,
+            adapter=spec.identity,
+        )
+        summary = study.run()
+    finally:
+        adapter.close()
     if store is not None:
         store.close()
     if args.json:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -86,14 +85,22 @@ MAX_DIAGNOSTIC_CHARS = 256  # per string value
 Scalar = str | int | float | bool
 
 
-@dataclass(frozen=True)
-class Outputs:
-    """What an adapter may return instead of a bare y: y (4,) plus diagnostics, extra
-    named values the code reported (residual drift, cell count, ...) that are stored
-    with the result (docs/adapters.md, "Diagnostics") but never enter the surrogate."""
+class Outputs(np.ndarray):
+    """What an adapter may return instead of a bare y: y itself (a float array (4,),
+    so that every caller of ``evaluate`` still gets an array) carrying
+    ``diagnostics``, extra named values the code reported (residual drift, cell
+    count, ...) that are stored with the result (docs/adapters.md, "Diagnostics") but
+    never enter the surrogate. ``Outputs(y, {"cells": 1248})``."""
 
-    y: NDArray[np.float64]
-    diagnostics: dict[str, Scalar] = field(default_factory=dict)
+    diagnostics: dict[str, Scalar]
+
+    def __new__(cls, y: object, diagnostics: Mapping[str, object] | None = None) -> Outputs:
+        obj = np.asarray(y, dtype=float).view(cls)
+        obj.diagnostics = clean_diagnostics(diagnostics or {})
+        return obj
+
+    def __array_finalize__(self, obj: object) -> None:
+        self.diagnostics = dict(getattr(obj, "diagnostics", {}) or {})
 
 
 def clean_diagnostics(values: Mapping[str, object]) -> dict[str, Scalar]:
@@ -115,6 +122,5 @@ def clean_diagnostics(values: Mapping[str, object]) -> dict[str, Scalar]:
 def split_output(out: object) -> tuple[NDArray[np.float64], dict[str, Scalar]]:
     """(y, diagnostics) of what an adapter's ``evaluate`` returned (a y or an
     :class:`Outputs`); y checked by :func:`checked_output`."""
-    if isinstance(out, Outputs):
-        return checked_output(out.y), clean_diagnostics(out.diagnostics)
-    return checked_output(out), {}
+    diagnostics = getattr(out, "diagnostics", None) if isinstance(out, Outputs) else None
+    return checked_output(np.asarray(out, dtype=float)), dict(diagnostics or {})

@@ -17,6 +17,7 @@ from __future__ import annotations
 import re
 import shutil
 import sys
+import time
 from pathlib import Path
 from string import Template
 
@@ -33,6 +34,8 @@ TEMPLATE_FIELDS: tuple[str, ...] = (
     "workdir",  # absolute path of this job's work directory
     "base_dir",  # the directory relative option paths are taken from
     "python",  # the interpreter running the worker (to run Python drivers)
+    "previous_dir",  # the previous attempt's work directory if it exists here, else ""
+    "cores",  # cores per job (altraj worker --cores-per-job, default 1)
 )
 
 STDOUT_NAME = "stdout.log"
@@ -52,7 +55,14 @@ def check_template(text: str) -> None:
 
 
 def template_fields(
-    z: NDArray[np.float64], *, job_id: str, attempt: int, workdir: Path, base_dir: Path
+    z: NDArray[np.float64],
+    *,
+    job_id: str,
+    attempt: int,
+    workdir: Path,
+    base_dir: Path,
+    previous_dir: Path | None = None,
+    cores: int = 1,
 ) -> dict[str, str]:
     """The values of :data:`TEMPLATE_FIELDS` for one job (floats in full precision)."""
     fields = {name: repr(float(v)) for name, v in zip(Z_NAMES, z, strict=True)}
@@ -62,6 +72,8 @@ def template_fields(
         "workdir": str(workdir),
         "base_dir": str(base_dir),
         "python": sys.executable,
+        "previous_dir": "" if previous_dir is None else str(previous_dir),
+        "cores": str(cores),
     }
     return fields
 
@@ -88,6 +100,17 @@ def dakota_parameters(z: NDArray[np.float64], eval_id: str) -> str:
 def workdir_name(job_id: str, attempt: int) -> str:
     """``<job_id>-a<attempt>``, with characters unsafe in a file name replaced by ``_``."""
     return f"{_UNSAFE.sub('_', job_id)}-a{attempt}"
+
+
+def previous_workdir(root: Path, job_id: str, attempt: int) -> Path | None:
+    """The latest earlier attempt's work directory of this job still on this node (a
+    failed attempt's directory is kept), or None: a retry can restart from its
+    checkpoint instead of from scratch."""
+    for earlier in range(attempt - 1, 0, -1):
+        path = root / workdir_name(job_id, earlier)
+        if path.is_dir():
+            return path
+    return None
 
 
 def fresh_workdir(root: Path, job_id: str, attempt: int, case_dir: Path | None) -> Path:
@@ -121,3 +144,48 @@ def read_dakota_parameters(text: str) -> tuple[NDArray[np.float64], str]:
     except KeyError as exc:
         raise ValueError(f"parameters file has no variable {exc}") from None
     return z, entries.get("eval_id", "")
+
+
+def _tree_bytes(path: Path) -> int:
+    total = 0
+    for f in path.rglob("*"):
+        try:
+            if f.is_file() and not f.is_symlink():
+                total += f.stat().st_size
+        except OSError:
+            continue
+    return total
+
+
+def prune_workdirs(
+    root: Path, *, keep: Path, max_age_s: float | None, max_bytes: float | None
+) -> list[Path]:
+    """Delete kept job directories under ``root`` (``<job>-a<k>``, never ``keep``):
+    those older than ``max_age_s`` (by modification time), then the oldest until the
+    rest fit in ``max_bytes``. Returns what was deleted."""
+    now = time.time()
+    dirs = []
+    for path in root.glob("*-a[0-9]*"):
+        if path.is_dir() and path != keep:
+            try:
+                dirs.append((path.stat().st_mtime, path))
+            except OSError:
+                continue
+    dirs.sort()
+    deleted = []
+    if max_age_s is not None:
+        for mtime, path in list(dirs):
+            if now - mtime > max_age_s:
+                shutil.rmtree(path, ignore_errors=True)
+                deleted.append(path)
+                dirs.remove((mtime, path))
+    if max_bytes is not None:
+        sizes = [(_tree_bytes(path), path) for _, path in dirs]
+        total = sum(size for size, _ in sizes) + _tree_bytes(keep)
+        for size, path in sizes:
+            if total <= max_bytes:
+                break
+            shutil.rmtree(path, ignore_errors=True)
+            deleted.append(path)
+            total -= size
+    return deleted

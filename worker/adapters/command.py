@@ -33,11 +33,11 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import Field, model_validator
 
-from altraj.common.domain import N_Z
+from altraj.common.domain import N_Z, Y_NAMES
 from altraj.worker.adapters import casefiles
-from altraj.worker.adapters.base import AdapterFailure, FailureClass
+from altraj.worker.adapters.base import AdapterFailure, FailureClass, Outputs, clean_diagnostics
 from altraj.worker.adapters.options import AdapterOptions, FileOptions, config_error, parse_options
-from altraj.worker.adapters.outputs import compile_pattern, parser_for, read_y
+from altraj.worker.adapters.outputs import compile_pattern, parse_json, parser_for, read_y
 from altraj.worker.adapters.process import Completed, run_in_group, tail_lines
 
 NAME = "command"
@@ -104,6 +104,8 @@ class CommandOptions(FileOptions):
     nonzero_exit_class: FailureClass = FailureClass.PERMANENT
     transient_exit_codes: list[int] = Field(default_factory=list)
     keep_successful: bool = False
+    keep_max_age_h: float | None = Field(None, gt=0, description="delete kept dirs older")
+    keep_max_gb: float | None = Field(None, gt=0, description="cap on kept dirs, oldest go")
     log_tail_lines: int = Field(50, ge=0)
 
     @model_validator(mode="after")
@@ -136,8 +138,9 @@ class CommandAdapter:
 
     name = NAME
 
-    def __init__(self, options: CommandOptions) -> None:
+    def __init__(self, options: CommandOptions, cores: int = 1) -> None:
         self.options = options
+        self.cores = cores
         self._root = options.resolve(os.path.expandvars(options.workdir_root))
         self._case_dir = self._checked_case_dir()
         self._templates = self._checked_templates()
@@ -192,25 +195,46 @@ class CommandAdapter:
 
     # -- one evaluation ---------------------------------------------------------------
 
-    def evaluate(self, z: NDArray[np.float64], *, job_id: str, attempt: int) -> NDArray[np.float64]:
-        """Run the command for z; y (4,) or :class:`AdapterFailure`."""
+    def evaluate(self, z: NDArray[np.float64], *, job_id: str, attempt: int) -> Outputs:
+        """Run the command for z; y (4,) with the results file's extra keys as
+        diagnostics, or :class:`AdapterFailure`."""
         z = np.asarray(z, dtype=float).reshape(-1)
         if z.shape != (N_Z,):
             raise AdapterFailure(FailureClass.PERMANENT, f"z must have {N_Z} values, got {z.size}")
         try:
+            previous = casefiles.previous_workdir(self._root, job_id, attempt)
             workdir = casefiles.fresh_workdir(self._root, job_id, attempt, self._case_dir)
             fields = casefiles.template_fields(
-                z, job_id=job_id, attempt=attempt, workdir=workdir, base_dir=self.options.base_dir
+                z,
+                job_id=job_id,
+                attempt=attempt,
+                workdir=workdir,
+                base_dir=self.options.base_dir,
+                previous_dir=previous,
+                cores=self.cores,
             )
             self._write_inputs(workdir, z, job_id, fields)
         except OSError as exc:
             raise AdapterFailure(
                 FailureClass.TRANSIENT, f"cannot prepare the work directory: {exc}"
             ) from exc
-        y = self._run(workdir, fields)
+        try:
+            y = self._run(workdir, fields)
+        finally:
+            self._prune_kept(workdir)
         if not self.options.keep_successful:
             shutil.rmtree(workdir, ignore_errors=True)
         return y
+
+    def _prune_kept(self, current: Path) -> None:
+        """The cleanup policy of kept job directories (``keep_max_age_h``,
+        ``keep_max_gb``): never the current job's, oldest first."""
+        opts = self.options
+        if opts.keep_max_age_h is None and opts.keep_max_gb is None:
+            return
+        max_age_s = None if opts.keep_max_age_h is None else 3600.0 * opts.keep_max_age_h
+        max_bytes = None if opts.keep_max_gb is None else opts.keep_max_gb * 1e9
+        casefiles.prune_workdirs(self._root, keep=current, max_age_s=max_age_s, max_bytes=max_bytes)
 
     def _write_inputs(
         self, workdir: Path, z: NDArray[np.float64], job_id: str, fields: dict[str, str]
@@ -222,7 +246,7 @@ class CommandAdapter:
             casefiles.write_file(workdir, self.options.parameters_file, params)
         (workdir / self.options.cwd).mkdir(parents=True, exist_ok=True)
 
-    def _run(self, workdir: Path, fields: dict[str, str]) -> NDArray[np.float64]:
+    def _run(self, workdir: Path, fields: dict[str, str]) -> Outputs:
         opts = self.options
         argv = opts.argv
         command = (
@@ -249,10 +273,11 @@ class CommandAdapter:
         tail = self._log_tail(stdout, stderr)
         self._check_completion(workdir, completed, tail)
         try:
-            return read_y(self._read_output(workdir), self._parse, opts.output.source)
+            y = read_y(self._read_output(workdir), self._parse, opts.output.source)
         except AdapterFailure as exc:
             exc.log_tail = tail
             raise
+        return Outputs(y, clean_diagnostics(self._diagnostics(workdir)))
 
     def _check_completion(self, workdir: Path, completed: Completed, tail: str) -> None:
         """Raise the failure the run ended in, if any (timeout, fail marker, exit status)."""
@@ -287,6 +312,16 @@ class CommandAdapter:
                 return f"{self.options.output.file} says {head.splitlines()[0]!r}"
         return None
 
+    def _diagnostics(self, workdir: Path) -> dict[str, Any]:
+        """Extra keys of a JSON results file (residual drift, cell count, ...)."""
+        if self.options.output.format != "json":
+            return {}
+        try:
+            data = parse_json((workdir / self.options.output.source).read_text(errors="replace"))
+        except (OSError, ValueError):
+            return {}
+        return {k: v for k, v in data.items() if k not in Y_NAMES}
+
     def _read_output(self, workdir: Path) -> str:
         source = self.options.output.source
         try:
@@ -311,6 +346,9 @@ class CommandAdapter:
         """Nothing is held between jobs."""
 
 
-def make_adapter(options: dict[str, Any]) -> CommandAdapter:
-    """Entry point of the built-in ``command`` adapter."""
-    return CommandAdapter(parse_options(CommandOptions, options, NAME))
+def make_adapter(
+    options: dict[str, Any], *, base_dir: Path | None = None, cores: int = 1
+) -> CommandAdapter:
+    """Entry point of the built-in ``command`` adapter (context: ``base_dir``, ``cores``)."""
+    merged = dict(options) if base_dir is None else {"base_dir": base_dir, **options}
+    return CommandAdapter(parse_options(CommandOptions, merged, NAME), cores=cores)

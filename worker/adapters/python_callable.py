@@ -5,6 +5,7 @@ Options (the ``[adapter]`` table)::
     target   = "pkg.mod:func"     # or "pkg.mod:Class"
     sys_path = ["src"]            # optional, prepended to sys.path (relative to base_dir)
     options  = { mesh = "coarse" }  # optional keyword arguments
+    timeout_s = 600               # optional: run in a child process, killed at the timeout
 
 * ``module:function`` is called as ``function(z, **options)``;
 * ``module:Class`` is instantiated once as ``Class(**options)``; each job calls
@@ -25,13 +26,15 @@ import sys
 import traceback
 from collections.abc import Callable
 from importlib import import_module
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import Field
 
-from altraj.worker.adapters.base import AdapterFailure, FailureClass, checked_output
+from altraj.worker.adapters.base import Adapter, AdapterFailure, FailureClass, checked_output
+from altraj.worker.adapters.isolated import IsolatedAdapter
 from altraj.worker.adapters.options import FileOptions, config_error, parse_options
 
 NAME = "python"
@@ -46,6 +49,10 @@ class PythonOptions(FileOptions):
     )
     sys_path: list[str] = Field(default_factory=list)
     options: dict[str, Any] = Field(default_factory=dict)
+    timeout_s: float | None = Field(
+        None, gt=0, description="wall-clock limit per call; the call runs in a child process"
+    )
+    kill_grace_s: float = Field(5.0, ge=0, description="SIGTERM-to-SIGKILL delay")
 
 
 def _import_target(target: str) -> Any:
@@ -117,6 +124,16 @@ class PythonAdapter:
             close()
 
 
-def make_adapter(options: dict[str, Any]) -> PythonAdapter:
-    """Entry point of the built-in ``python`` adapter."""
-    return PythonAdapter(parse_options(PythonOptions, options, NAME))
+def make_adapter(options: dict[str, Any], *, base_dir: Path | None = None) -> Adapter:
+    """Entry point of the built-in ``python`` adapter (context: ``base_dir``). With
+    ``timeout_s`` the target runs in a child process that is killed at the timeout
+    (:class:`altraj.worker.adapters.isolated.IsolatedAdapter`)."""
+    merged = dict(options) if base_dir is None else {"base_dir": base_dir, **options}
+    parsed = parse_options(PythonOptions, merged, NAME)
+    if parsed.timeout_s is None:
+        return PythonAdapter(parsed)
+    inner = {k: v for k, v in merged.items() if k not in ("timeout_s", "kill_grace_s")}
+    inner["base_dir"] = str(parsed.base_dir)
+    return IsolatedAdapter(
+        NAME, inner, timeout_s=parsed.timeout_s, kill_grace_s=parsed.kill_grace_s
+    )

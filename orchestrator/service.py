@@ -109,6 +109,7 @@ def _stop_on_signals(study: Study) -> None:
             "signal %d: stopping after the jobs in flight (signal again to stop now)", signum
         )
         study.request_stop()
+        study.interrupt_decision()  # a fit or integration in progress ends now
 
     for signum in (signal.SIGTERM, signal.SIGINT):
         signal.signal(signum, handle)

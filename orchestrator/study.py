@@ -186,6 +186,7 @@ class Study:
         self._abort_reason: str | None = None
         self._lock = store.lock if store is not None else threading.RLock()
         self._last: IterationRecord | None = None
+        self._deciding = False  # a fit or a surrogate integration is running
         p = config.plausibility
         self.bounds: OutputBounds = bounds_with_overrides(
             default_bounds(self.domain, config.vehicle.reference_area_m2),
@@ -197,6 +198,13 @@ class Study:
     def request_stop(self) -> None:
         """Stop after the current step; jobs in flight are still collected."""
         self._stop_requested.set()
+
+    def interrupt_decision(self) -> None:
+        """From a signal handler (main thread): if a decision (fit, integration, band)
+        is running, end it now by raising :class:`Cancelled` where it is; else nothing.
+        The surrogate also checks for a stop at every evaluation (other threads)."""
+        if self._deciding:
+            raise Cancelled
 
     def _pending_items(self) -> dict[str, tuple[NDArray[np.float64], int]]:
         """A copy of the jobs in flight, taken under the store's lock: the dispatcher's
@@ -372,15 +380,19 @@ class Study:
     def _fit_and_fly(self) -> IterationRecord:
         self._screen_outliers()
         Z, Y = self.record.ok_arrays()
-        t0 = time.perf_counter()
-        self.bank.fit(Z, Y, warm_start=self.config.surrogate.warm_start)
-        t1 = time.perf_counter()
-        surrogate = _CancellableProvider(self.bank, self._stop_requested)
-        traj = self._with_finite_inputs(integrate_trajectory(self.config, surrogate))
-        variance = self.bank.predict_variance(traj.z)
-        t2 = time.perf_counter()
-        arrays = trajectory_arrays(traj, np.sqrt(np.maximum(variance, 0.0)))
-        self._fly_band(traj, arrays)
+        self._deciding = True
+        try:
+            t0 = time.perf_counter()
+            self.bank.fit(Z, Y, warm_start=self.config.surrogate.warm_start)
+            t1 = time.perf_counter()
+            surrogate = _CancellableProvider(self.bank, self._stop_requested)
+            traj = self._with_finite_inputs(integrate_trajectory(self.config, surrogate))
+            variance = self.bank.predict_variance(traj.z)
+            t2 = time.perf_counter()
+            arrays = trajectory_arrays(traj, np.sqrt(np.maximum(variance, 0.0)))
+            self._fly_band(traj, arrays)
+        finally:
+            self._deciding = False
         grid_values = resample_held(self.grid, traj.t, traj.z[:, [IDX_H, IDX_MACH]])
         no_new_data = bool(self.record.iterations) and len(Z) == self.record.extra.get("ok_fit")
         if no_new_data:  # the new points all failed: the same fit is not "stagnation"

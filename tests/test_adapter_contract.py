@@ -18,6 +18,7 @@ from test_adapter_plugins import installed_plugin  # noqa: F401  (a fixture)
 
 from altraj.orchestrator import cli
 from altraj.orchestrator.evaluator import LocalEvaluator
+from altraj.orchestrator.report.jobs import job_rows
 from altraj.orchestrator.store import StudyStore, load_study
 from altraj.orchestrator.study import Study, new_record
 from altraj.worker.adapters.base import AdapterFailure, FailureClass
@@ -203,6 +204,9 @@ def test_diagnostics_reach_the_store_and_the_progress_events(tmp_path):
     assert len(rows) == 4 and all(r.attempt == 2 for r in rows)
     assert all(r.diagnostics["restart_from"] == "iteration 500" for r in rows)
     assert all(r.adapter == "command x y" for r in rows)
+    rows_of_report = dict(job_rows(load_study(tmp_path / "s.h5")))
+    assert rows_of_report["diagnostic residual"] == "1e-07 to 1e-07 over 4 jobs"
+    assert rows_of_report["adapters"] == "command x y: 4 jobs"
     finished = [e for e in events if e["event"] == "job_finished"]
     assert finished and finished[0]["diagnostics"]["residual"] == 1e-7
 

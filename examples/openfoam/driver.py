@@ -3,7 +3,7 @@ pressure computed by OpenFOAM instead of oblique-shock theory.
 
 Run by the command adapter in a job's work directory (examples/openfoam/adapter.toml)::
 
-    python driver.py PARAMS_FILE RESULTS_FILE
+    python driver.py PARAMS_FILE RESULTS_FILE [PREVIOUS_DIR]
 
 The work directory holds the case (examples/openfoam/case) with
 ``system/caseParameters`` rendered from the job's Mach number and angle of attack.
@@ -11,7 +11,11 @@ The driver
 
 1. checks z against the model's domain (outside: ``fail`` marker -> permanent);
 2. runs ``blockMesh`` and ``rhoCentralFoam`` (inviscid, non-dimensional: p1 = 1),
-   logs in ``log.blockMesh`` and ``log.rhoCentralFoam``;
+   logs in ``log.blockMesh`` and ``log.rhoCentralFoam``; the case writes a checkpoint
+   at each third of the run (``purgeWrite 1`` keeps the latest). With PREVIOUS_DIR
+   (the adapter's ``$previous_dir``: the earlier attempt's case, e.g. killed at its
+   timeout) the mesh, the latest checkpoint and the ramp pressure history are copied
+   from there and the solver restarts from that time (``startFrom latestTime``);
 3. reads the area-averaged pressure on the rear half of the ramp over the last
    fifth of the run: its mean is p2/p1, its relative spread the unsteadiness; above
    :data:`MAX_UNSTEADINESS` the run has not converged (``fail`` marker);
@@ -23,6 +27,10 @@ The driver
 
 Exit status 75 (EX_TEMPFAIL) means OpenFOAM is not installed on this node: the
 adapter configuration lists it as transient, so the job is retried elsewhere.
+
+For the restart demonstration (docs/adapters.md), ``ALTRAJ_EXAMPLE_STALL=<job id>``
+makes the first attempt of that job stall after its second checkpoint, as a hung
+node would, so that the adapter's timeout kills it and the retry restarts.
 """
 
 from __future__ import annotations
@@ -33,6 +41,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +54,8 @@ from altraj.worker.models.representative import RepresentativeModel
 EX_TEMPFAIL = 75
 MAX_UNSTEADINESS = 0.02  # relative std of the ramp pressure over the averaging window
 WINDOW = 0.2  # the last fifth of the run is averaged
-HISTORY = Path("postProcessing/rampPressure/0/surfaceFieldValue.dat")
+HISTORY = Path("postProcessing/rampPressure")  # <start time>/surfaceFieldValue.dat
+STALL_ENV = "ALTRAJ_EXAMPLE_STALL"
 
 
 class CaseFailed(Exception):
@@ -60,12 +70,53 @@ def run_tool(tool: str) -> None:
         raise CaseFailed(f"{tool} failed with exit status {status}; see log.{tool}")
 
 
+def _times(case: Path) -> list[tuple[float, Path]]:
+    """The case's time directories other than 0, (time, path), in increasing time."""
+    found = []
+    for path in case.iterdir():
+        try:
+            t = float(path.name)
+        except ValueError:
+            continue
+        if t > 0 and path.is_dir():
+            found.append((t, path))
+    return sorted(found)
+
+
+def restart_from(previous: Path) -> float | None:
+    """Copy the mesh, the latest checkpoint and the pressure history of an earlier
+    attempt's case into this one and make the solver start there; its time, or None
+    when the earlier attempt left no checkpoint (then the run starts from scratch)."""
+    checkpoints = _times(previous)
+    mesh = previous / "constant" / "polyMesh"
+    if not checkpoints or not mesh.is_dir():
+        return None
+    t, latest = checkpoints[-1]
+    shutil.copytree(mesh, Path("constant/polyMesh"), dirs_exist_ok=True)
+    shutil.copytree(latest, Path(latest.name))
+    if (previous / HISTORY).is_dir():
+        shutil.copytree(previous / HISTORY, HISTORY, dirs_exist_ok=True)
+    control = Path("system/controlDict")
+    text = control.read_text()
+    control.write_text(text.replace("startFrom       startTime;", "startFrom       latestTime;"))
+    return t
+
+
 def ramp_pressure_ratio(history: Path = HISTORY) -> tuple[float, float]:
-    """(p2/p1, relative spread) of the ramp pressure over the last :data:`WINDOW` of time."""
-    try:
-        data = np.loadtxt(history, comments="#", ndmin=2)
-    except (OSError, ValueError) as exc:
-        raise CaseFailed(f"no ramp pressure history: {exc}") from None
+    """(p2/p1, relative spread) of the ramp pressure over the last :data:`WINDOW` of time,
+    from the history files of this run and of the runs it restarted from (each written
+    by a run from its start time on; a later run overrides an earlier one)."""
+    pieces: list[np.ndarray] = []
+    starts = sorted((float(d.name), d) for d in history.glob("*") if d.is_dir())
+    for start, path in starts:
+        try:
+            data = np.loadtxt(path / "surfaceFieldValue.dat", comments="#", ndmin=2)
+        except (OSError, ValueError) as exc:
+            raise CaseFailed(f"unreadable ramp pressure history {path}: {exc}") from None
+        pieces = [piece[piece[:, 0] <= start] for piece in pieces] + [data]
+    if not pieces:
+        raise CaseFailed(f"no ramp pressure history in {history}")
+    data = np.vstack(pieces)
     t, p = data[:, 0], data[:, 1]
     last = p[t >= (1.0 - WINDOW) * t[-1]]
     mean = float(last.mean())
@@ -86,8 +137,19 @@ def exact_outputs(model: RepresentativeModel, z: np.ndarray, pressure_ratio: flo
         raise CaseFailed(f"unusable ramp pressure ratio: {exc}") from None
 
 
-def main(params_file: str, results_file: str) -> int:
-    z, _ = read_dakota_parameters(Path(params_file).read_text())
+def stall_after_second_checkpoint() -> None:
+    """Run the solver to two thirds of its end time (its second checkpoint), then hang:
+    the demonstration of a restart (the adapter's timeout kills this attempt)."""
+    control = Path("system/controlDict")
+    text = control.read_text()
+    control.write_text(text.replace("endTime         #eval{", "endTime         #eval{ 2.0 / 3.0 *"))
+    run_tool("rhoCentralFoam")
+    print("stalling (ALTRAJ_EXAMPLE_STALL): waiting for the timeout", flush=True)
+    time.sleep(3600)
+
+
+def main(params_file: str, results_file: str, previous_dir: str = "") -> int:
+    z, job_id = read_dakota_parameters(Path(params_file).read_text())
     if shutil.which("blockMesh") is None or shutil.which("rhoCentralFoam") is None:
         print("OpenFOAM (blockMesh, rhoCentralFoam) is not on PATH", file=sys.stderr)
         return EX_TEMPFAIL
@@ -95,13 +157,19 @@ def main(params_file: str, results_file: str) -> int:
     model = RepresentativeModel()
     try:
         model.check(tuple(z))
-        run_tool("blockMesh")
+        restarted = restart_from(Path(previous_dir)) if previous_dir else None
+        if restarted is None:
+            run_tool("blockMesh")
+        if restarted is None and os.environ.get(STALL_ENV) == job_id:
+            stall_after_second_checkpoint()
         run_tool("rhoCentralFoam")
         ratio, unsteadiness = ramp_pressure_ratio()
         ramp = {
             "pressure_ratio": ratio,
             "unsteadiness": unsteadiness,
             "theory": theory_pressure_ratio(model, z),
+            "restarted_from_time": restarted,
+            "restarted_from": previous_dir if restarted is not None else None,
         }
         Path("ramp.json").write_text(json.dumps(ramp) + "\n")
         if unsteadiness > MAX_UNSTEADINESS:
@@ -111,7 +179,11 @@ def main(params_file: str, results_file: str) -> int:
         Path("fail").write_text(f"{exc}\n")
         print(exc, file=sys.stderr)
         return 1
-    Path(results_file).write_text(json.dumps(dict(zip(Y_NAMES, y, strict=True))) + "\n")
+    diagnostics = {"ramp_pressure_ratio": ratio, "unsteadiness": unsteadiness}
+    if restarted is not None:
+        diagnostics["restarted_from_time"] = restarted
+    results = dict(zip(Y_NAMES, y, strict=True)) | diagnostics
+    Path(results_file).write_text(json.dumps(results) + "\n")
     print(
         f"ramp p2/p1 = {ratio:.6g} (theory {ramp['theory']:.6g}, "
         f"unsteadiness {unsteadiness:.2%}); y = {y}"
@@ -120,6 +192,6 @@ def main(params_file: str, results_file: str) -> int:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 3:
-        sys.exit(f"usage: {sys.argv[0]} PARAMS_FILE RESULTS_FILE")
-    sys.exit(main(sys.argv[1], sys.argv[2]))
+    if len(sys.argv) not in (3, 4):
+        sys.exit(f"usage: {sys.argv[0]} PARAMS_FILE RESULTS_FILE [PREVIOUS_DIR]")
+    sys.exit(main(*sys.argv[1:]))

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from altraj.orchestrator.report.data import ReportData
+from altraj.orchestrator.report.jobs import job_rows
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,7 @@ def summary_rows(data: ReportData) -> list[tuple[str, str]]:
         ("surrogate trajectory wall time", _seconds([it.trajectory_s for it in its])),
         ("exact evaluations wall time", f"{sum(r.wall_s for r in record.doe):.2f} s summed"),
         *_reference_rows(data, calls),
+        *job_rows(record),
     ]
 
 

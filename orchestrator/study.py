@@ -7,9 +7,12 @@ steps, the store and the progress events, and talks to the exact code only
 through an :class:`altraj.orchestrator.evaluator.Evaluator`, so it runs unchanged on the
 in-process evaluator and on the Zenoh worker pool.
 
-Strategies: ``gp`` (the paper), ``random`` (the paper's "Random infill": as many
-random accepted steps as ``gp`` would have picked), ``none`` (offline: one
-adapted-LHS DoE of the budget's size, fitted once).
+The pluggable pieces are chosen from the config by name through registries:
+the infill strategy (``infill.strategy``, :mod:`altraj.orchestrator.core.strategies`:
+``gp``, the paper's; ``random``; ``none``, offline: one adapted-LHS DoE of the
+budget's size, fitted once), the stop rule (``stop.rule``,
+:mod:`altraj.orchestrator.core.stop_rules`) and the model-update policy
+(``surrogate.update_policy``, :mod:`altraj.orchestrator.core.updating`).
 
 Modes: ``sync`` (the paper: an iteration's points are all evaluated before the
 refit) and ``async`` (pool filling: refit on every returned result and keep
@@ -30,7 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from altraj.common.domain import IDX_DELTA, IDX_H, IDX_MACH
+from altraj.common.domain import IDX_DELTA
 from altraj.common.errors import UserError
 from altraj.orchestrator.config import StudyConfig
 from altraj.orchestrator.core.band import (
@@ -38,22 +41,28 @@ from altraj.orchestrator.core.band import (
     BandResult,
     band_from_trajectories,
     band_samples,
-    band_stop_decision,
     sample_trajectories,
 )
 from altraj.orchestrator.core.doe import adapted_lhs
 from altraj.orchestrator.core.failures import avoid_mask
 from altraj.orchestrator.core.gp import GPBank
-from altraj.orchestrator.core.infill import DEDUP_TOL, select_batch, select_gp, select_random
-from altraj.orchestrator.core.metrics import mean_relative_error_pct, resample_held
+from altraj.orchestrator.core.metrics import (
+    AccuracyMetric,
+    calls_to_accuracy,
+    flight_values,
+    headline_error_pct,
+)
 from altraj.orchestrator.core.plausibility import (
     OutputBounds,
     bounds_with_overrides,
     default_bounds,
     outlier_reason,
 )
+from altraj.orchestrator.core.stop_rules import LoopState, decide, make_stop_rule
 from altraj.orchestrator.core.stopping import StagnationMonitor, StopDecision
+from altraj.orchestrator.core.strategies import STRATEGIES, InfillContext
 from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
+from altraj.orchestrator.core.updating import UPDATE_POLICIES
 from altraj.orchestrator.evaluator import EvaluationResult, Evaluator
 from altraj.orchestrator.store import (
     DoeRow,
@@ -112,6 +121,12 @@ class StudySummary:
     stop_message: str
     wall_s: float
     error_vs_reference: dict[str, float] | None
+    #: per iteration: {"iteration", "calls", "alt_mean_pct", "mach_mean_pct", "error_pct"}
+    error_history: list[dict[str, Any]] | None = None
+    #: exact calls to get and stay below 0.1, 0.01, 0.001 % (metrics.calls_to_accuracy)
+    calls_to_accuracy: dict[str, int | None] | None = None
+    #: the metric's floor [%]: the production-tolerance direct run against the reference
+    metric_floor: dict[str, float] | None = None
 
 
 def new_record(config: StudyConfig, study: str = "study") -> StudyRecord:
@@ -129,6 +144,7 @@ def trajectory_arrays(traj: Trajectory, std: NDArray[np.float64] | None = None) 
         states=traj.states,
         z=traj.z,
         std=std,
+        dense=None if traj.dense is None else traj.dense.coefficients,
         attrs={
             "status": traj.status,
             "message": traj.message,
@@ -137,11 +153,35 @@ def trajectory_arrays(traj: Trajectory, std: NDArray[np.float64] | None = None) 
     )
 
 
-def reference_errors(reference: TrajectoryArrays, traj: TrajectoryArrays) -> dict[str, float]:
-    """Mean relative errors [%] of altitude and Mach against the reference (Fig. 13)."""
-    cols = [IDX_H, IDX_MACH]
-    err = mean_relative_error_pct(reference.t, reference.z[:, cols], traj.t, traj.z[:, cols])
-    return {"alt_mean_pct": float(err[0]), "mach_mean_pct": float(err[1])}
+def reference_errors(
+    reference: TrajectoryArrays, traj: TrajectoryArrays, config: StudyConfig | None = None
+) -> dict[str, float]:
+    """Errors [%] of a stored trajectory against a stored reference, on the grid of
+    ``config`` (default: the default grid); both from their dense outputs (Fig. 13)."""
+    from altraj.orchestrator.reference import dense_of, metric_of
+
+    return metric_of(reference, config or StudyConfig()).errors(dense_of(traj))
+
+
+def error_history(iterations: list[IterationRecord]) -> list[dict[str, Any]]:
+    """The errors against the reference after every iteration that has them, with the
+    exact calls made when its surrogate was fitted (the x of the Fig. 13 analogue)."""
+    history = []
+    for it in iterations:
+        attrs = it.trajectory.attrs
+        if "alt_mean_pct" not in attrs:
+            continue
+        alt, mach = float(attrs["alt_mean_pct"]), float(attrs["mach_mean_pct"])
+        history.append(
+            {
+                "iteration": it.index,
+                "calls": it.n_calls,
+                "alt_mean_pct": alt,
+                "mach_mean_pct": mach,
+                "error_pct": headline_error_pct(alt, mach),
+            }
+        )
+    return history
 
 
 class Study:
@@ -168,11 +208,18 @@ class Study:
         if self.adapter:
             self.record.extra["adapter"] = self.adapter
         self.reference = reference
+        self.metric: AccuracyMetric | None = None
         if reference is not None:
+            from altraj.orchestrator.reference import metric_of
+
             self.record.reference = reference
+            self.metric = metric_of(reference, config)
         self.on_progress = on_progress or (lambda event: None)
         self.domain = config.domain.to_domain()
         self.bank = GPBank(self.domain, config.surrogate, seed=config.infill.seed)
+        self.strategy = STRATEGIES.get(config.infill.strategy)(config)
+        self.stop_rule = make_stop_rule(config.stop)
+        self.updater = UPDATE_POLICIES.get(config.surrogate.update_policy)(config.surrogate)
         state = self.record.extra.get("stagnation")
         self.monitor = (
             StagnationMonitor.from_state(state)
@@ -383,7 +430,7 @@ class Study:
         self._deciding = True
         try:
             t0 = time.perf_counter()
-            self.bank.fit(Z, Y, warm_start=self.config.surrogate.warm_start)
+            self.updater.update(self.bank, Z, Y)
             t1 = time.perf_counter()
             surrogate = _CancellableProvider(self.bank, self._stop_requested)
             traj = self._with_finite_inputs(integrate_trajectory(self.config, surrogate))
@@ -393,14 +440,13 @@ class Study:
             self._fly_band(traj, arrays)
         finally:
             self._deciding = False
-        grid_values = resample_held(self.grid, traj.t, traj.z[:, [IDX_H, IDX_MACH]])
         no_new_data = bool(self.record.iterations) and len(Z) == self.record.extra.get("ok_fit")
         if no_new_data:  # the new points all failed: the same fit is not "stagnation"
             change = float("inf")
             arrays.attrs["no_new_data"] = "every point since the last fit failed"
             self.record.extra["no_new_data"] = self.record.extra.get("no_new_data", 0) + 1
         else:
-            change = self.monitor.update(grid_values)
+            change = self.monitor.update(flight_values(traj.states_at(self.grid)))
         self.record.extra["ok_fit"] = len(Z)
         self.record.extra["stagnation"] = self.monitor.state_dict()
         it = IterationRecord(
@@ -414,8 +460,8 @@ class Study:
             fit_s=t1 - t0,
             trajectory_s=t2 - t1,
         )
-        if self.reference is not None:
-            arrays.attrs.update(reference_errors(self.reference, arrays))
+        if self.metric is not None:
+            arrays.attrs.update(self.metric.errors(traj.solution))
         return it
 
     def _screen_outliers(self) -> None:
@@ -502,9 +548,18 @@ class Study:
         sweep[:, IDX_DELTA] = np.linspace(*self.config.domain.delta_deg, TRIM_SWEEP)
         return np.vstack([z_k, sweep]), np.vstack([variance, self.bank.predict_variance(sweep)])
 
-    def _known_inputs(self) -> NDArray[np.float64]:
-        rows = [r.z for r in self.record.doe] + [z for z, _ in self._pending_items().values()]
-        return np.array(rows).reshape(-1, 6)
+    def _infill_context(self, it: IterationRecord) -> InfillContext:
+        z_k, variance = self._feasible(*self._candidates(it))
+        return InfillContext(
+            candidates=z_k,
+            variance=variance,
+            done=np.array([r.z for r in self.record.doe]).reshape(-1, 6),
+            pending=np.array([z for z, _ in self._pending_items().values()]).reshape(-1, 6),
+            domain=self.domain,
+            bank=self.bank,
+            iteration=it.index,
+            extra={},
+        )
 
     def _feasible(
         self, z_k: NDArray[np.float64], variance: NDArray[np.float64]
@@ -533,12 +588,7 @@ class Study:
         return z_k[~avoid], variance[~avoid]
 
     def _select(self, it: IterationRecord) -> NDArray[np.float64]:
-        z_k, variance = self._feasible(*self._candidates(it))
-        known = self._known_inputs()
-        _, chosen = select_gp(z_k, variance, known, self.domain, DEDUP_TOL)
-        if self.config.infill.strategy == "random":
-            rng = np.random.default_rng([self.config.infill.seed, it.index])
-            _, chosen = select_random(z_k, len(chosen), known, self.domain, rng)
+        chosen = self.strategy.select(self._infill_context(it))
         room = self.config.stop.budget - self.calls
         return np.asarray(chosen).reshape(-1, 6)[: max(room, 0)]
 
@@ -569,7 +619,7 @@ class Study:
             return self.summary()
         self.record.config_json = self.config.model_dump_json()
         try:
-            if self.config.infill.strategy == "none":
+            if self.strategy.offline:
                 decision = self._run_offline()
             elif self.config.infill.mode == "async":
                 decision = self._run_async()
@@ -606,7 +656,8 @@ class Study:
         if self._stop_requested.is_set():
             return StopDecision("stopped", "stopped on request")
         width = None if self.band is None else self.band.relative_width
-        return band_stop_decision(self.monitor, width, self.calls + in_flight, self.config.stop)
+        state = LoopState(self.monitor, self.calls + in_flight, width)
+        return decide(self.stop_rule, state, self.config.stop)
 
     def _run_active(self) -> StopDecision:
         self._initial_doe(self.config.infill.initial_points, "doe")
@@ -667,18 +718,7 @@ class Study:
         self._send(it.selected_job_ids)
 
     def _select_batch(self, it: IterationRecord, k: int) -> NDArray[np.float64]:
-        pending = np.array([z for z, _ in self._pending_items().values()]).reshape(-1, 6)
-        done = np.array([r.z for r in self.record.doe]).reshape(-1, 6)
-        _, chosen = select_batch(
-            self._feasible(*self._candidates(it))[0],
-            k,
-            self.bank.conditioned_variance,
-            done,
-            self.domain,
-            pending=pending,
-            dedup_tol=DEDUP_TOL,
-        )
-        return np.asarray(chosen).reshape(-1, 6)
+        return np.asarray(self.strategy.select_batch(self._infill_context(it), k)).reshape(-1, 6)
 
     def _wait_for_idle_slot(self) -> int:
         """Block until the evaluator has an idle slot (its count) or a stop is requested (0)."""
@@ -708,10 +748,14 @@ class Study:
             self.store.flush()
 
     def summary(self) -> StudySummary:
-        last = self.record.iterations[-1].trajectory if self.record.iterations else None
-        errors = (
-            reference_errors(self.reference, last)
-            if self.reference is not None and last is not None
+        history = error_history(self.record.iterations) if self.metric is not None else None
+        errors = None
+        if history:
+            last = history[-1]
+            errors = {k: last[k] for k in ("alt_mean_pct", "mach_mean_pct", "error_pct")}
+        reached = (
+            calls_to_accuracy([h["calls"] for h in history], [h["error_pct"] for h in history])
+            if history is not None
             else None
         )
         return StudySummary(
@@ -724,4 +768,7 @@ class Study:
             stop_message=self.record.stop_message,
             wall_s=time.perf_counter() - self._start,
             error_vs_reference=errors,
+            error_history=history,
+            calls_to_accuracy=reached,
+            metric_floor=None if self.metric is None else self.metric.floor,
         )

@@ -6,7 +6,11 @@ import argparse
 import sys
 
 from altraj.common.errors import UserError
-from altraj.orchestrator.commands.common_args import add_config_argument, print_json
+from altraj.orchestrator.commands.common_args import (
+    add_config_argument,
+    config_from_args,
+    print_json,
+)
 from altraj.worker.adapters.spec import add_adapter_arguments, spec_from_args
 
 
@@ -19,20 +23,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from altraj.orchestrator.config import load_config
     from altraj.orchestrator.evaluator import AdapterProvider, ExactModelError
     from altraj.orchestrator.reference import compute_reference, save_reference, state_summary
 
-    config = load_config(args.config)
+    config = config_from_args(args)
     spec = spec_from_args(args)
-    adapter = spec.build()
-    try:
-        exact = AdapterProvider(adapter, config.failures.max_attempts)
-        ref = compute_reference(config, exact=exact)
-    except ExactModelError as exc:
-        raise UserError(str(exc)) from None
-    finally:
-        adapter.close()
+    if spec.name == "representative" and not spec.options:
+        ref = compute_reference(config)  # the scenario's own vehicle
+    else:
+        adapter = spec.build()
+        try:
+            ref = compute_reference(config, exact=AdapterProvider(adapter, 3))
+        except ExactModelError as exc:
+            raise UserError(str(exc)) from None
+        finally:
+            adapter.close()
     ref.trajectory.attrs["adapter"] = spec.identity
     traj = ref.trajectory
     summary = {

@@ -19,7 +19,11 @@ from collections.abc import Sequence
 from altraj.common.errors import UserError
 from altraj.common.logs import add_logging_arguments, configure_logging
 from altraj.common.processes import altraj_command, spawn, stop_processes
-from altraj.orchestrator.commands.common_args import add_config_argument, print_json
+from altraj.orchestrator.commands.common_args import (
+    add_config_argument,
+    config_from_args,
+    print_json,
+)
 from altraj.orchestrator.commands.study import (
     add_force_argument,
     add_study_overrides,
@@ -103,7 +107,6 @@ def stop_workers(workers: list[subprocess.Popen]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from altraj.common.session import router_transport
-    from altraj.orchestrator.config import load_config
     from altraj.orchestrator.dispatcher import DispatcherConfig
     from altraj.orchestrator.reference import cached_reference
     from altraj.orchestrator.service import open_store, serve_study
@@ -113,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.cost >= 0:
         raise UserError(f"--cost must be >= 0 seconds, got {args.cost}")
     configure_logging(args)
-    config = apply_overrides(load_config(args.config), args)
+    config = apply_overrides(config_from_args(args), args)
     builtin = args.adapter == "representative"
     spec = spec_from_args(args, **({"cost_s": args.cost} if builtin else {}))
     spec.build().close()  # a bad adapter option is one line here, not N worker tracebacks

@@ -12,15 +12,21 @@ from pathlib import Path
 from typing import Any
 
 from altraj.common.errors import UserError
-from altraj.orchestrator.commands.common_args import add_config_argument, print_json
-from altraj.orchestrator.config import StudyConfig, load_config, parse_config
+from altraj.orchestrator.commands.common_args import (
+    add_config_argument,
+    config_from_args,
+    print_json,
+)
+from altraj.orchestrator.config import StudyConfig, parse_config
 from altraj.orchestrator.study import StudySummary
 from altraj.worker.adapters.spec import add_adapter_arguments, spec_from_args
 
 
 def add_study_overrides(parser: argparse.ArgumentParser) -> None:
     """--strategy, --mode, --seed, --budget: override the config's values."""
-    parser.add_argument("--strategy", choices=["gp", "random", "none"], help="infill strategy")
+    parser.add_argument(
+        "--strategy", help="infill strategy: gp (the paper's), random, none, or another registered"
+    )
     parser.add_argument(
         "--mode",
         choices=["sync", "async"],
@@ -62,14 +68,17 @@ def apply_overrides(config: StudyConfig, args: argparse.Namespace) -> StudyConfi
 
 def resumed_config(args: argparse.Namespace, config_json: str, source: str) -> StudyConfig:
     """A resumed study's stored config with the command-line overrides (e.g. a larger
-    ``--budget`` to extend a study that stopped on its budget); ``--config`` is refused."""
-    if args.config:
-        raise UserError("--config cannot be combined with --resume: a study keeps its config")
+    ``--budget`` to extend a study that stopped on its budget); ``--config`` and
+    ``--scenario`` are refused."""
+    if args.config or getattr(args, "scenario", None):
+        raise UserError(
+            "--config/--scenario cannot be combined with --resume: a study keeps its config"
+        )
     stored = parse_config(json.loads(config_json), source)
     strategy = stored.infill.strategy
     if getattr(args, "strategy", None) not in (None, strategy):
         raise UserError(f"--strategy: the study in {source} is a {strategy!r} study")
-    if strategy == "none" and getattr(args, "budget", None) is not None:
+    if stored.infill.offline and getattr(args, "budget", None) is not None:
         raise UserError("--budget: an offline ('none') study is one DoE; start a new one")
     return apply_overrides(stored, args)
 
@@ -112,7 +121,7 @@ def progress_printer(event: dict[str, Any]) -> None:
     std = " ".join(f"{s:.2e}" for s in event["max_std"])
     err = ""
     if "alt_mean_pct" in event:
-        err = f"  err h {event['alt_mean_pct']:.3f}% M {event['mach_mean_pct']:.3f}%"
+        err = f"  err h {event['alt_mean_pct']:.2e}% M {event['mach_mean_pct']:.2e}%"
     filled = min(20, round(20 * event["calls"] / max(event["budget"], 1)))
     bar = "#" * filled + "." * (20 - filled)
     print(
@@ -126,7 +135,7 @@ def progress_printer(event: dict[str, Any]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from altraj.orchestrator.evaluator import LocalEvaluator
-    from altraj.orchestrator.reference import cached_reference, load_reference
+    from altraj.orchestrator.reference import cached_reference, exact_model, load_reference
     from altraj.orchestrator.store import StudyStore
     from altraj.orchestrator.study import Study, new_record
 
@@ -136,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
         store = StudyStore.resume(args.out)
         config = resumed_config(args, store.record.config_json, args.out)
     else:
-        config = apply_overrides(load_config(args.config), args)
+        config = apply_overrides(config_from_args(args), args)
         store = (
             StudyStore.create(writable_store(args.out, args.force), new_record(config))
             if args.out
@@ -151,12 +160,14 @@ def run(args: argparse.Namespace) -> int:
         if builtin
         else None
     )
-    adapter = spec.build()
+    # the built-in model of the scenario's own vehicle, or the user's adapter
+    adapter = None if builtin and not spec.options else spec.build()
+    function = exact_model(config).evaluate_point if adapter is None else adapter
     try:
         study = Study(
             config,
             LocalEvaluator(
-                adapter, max_attempts=config.failures.max_attempts, adapter=spec.identity
+                function, max_attempts=config.failures.max_attempts, adapter=spec.identity
             ),
             store=store,
             reference=reference,
@@ -165,7 +176,8 @@ def run(args: argparse.Namespace) -> int:
         )
         summary = study.run()
     finally:
-        adapter.close()
+        if adapter is not None:
+            adapter.close()
     if store is not None:
         store.close()
     if args.json:
@@ -176,19 +188,35 @@ def run(args: argparse.Namespace) -> int:
 
 
 def summary_dict(summary: StudySummary) -> dict[str, Any]:
-    """The JSON summary of a study (``--json``)."""
+    """The JSON summary of a study (``--json``): the run, the error against the
+    reference after the last iteration, its history per iteration (``error_history``),
+    the headline ``calls_to_accuracy`` (exact calls to get and stay below 0.1, 0.01,
+    0.001 % of the larger of the altitude and Mach mean errors; null where not reached)
+    and the metric's floor (``metric_floor``); docs/benchmarks.md, "Accuracy"."""
     return asdict(summary)
+
+
+def _pct(value: float | None) -> str:
+    return "-" if value is None else f"{value:.2g} %"
 
 
 def print_summary(summary: StudySummary, out: str | None) -> None:
     """A short human summary on stdout."""
     err = summary.error_vs_reference or {}
+    floor = summary.metric_floor or {}
     where = f"; store {out}" if out else ""
+    reached = summary.calls_to_accuracy or {}
+    below = ", ".join(
+        f"{level} %: {'not reached' if calls is None else f'{calls} calls'}"
+        + (" (below the floor)" if floor and float(level) < floor["error_pct"] else "")
+        for level, calls in reached.items()
+    )
     print(
         f"study ({summary.strategy}, seed {summary.seed}): {summary.exact_calls} exact calls "
         f"({summary.failed_calls} failed), {summary.iterations} iterations, "
         f"{summary.wall_s:.1f} s{where}\n  stopped by {summary.stop_reason}: "
         f"{summary.stop_message}\n  error vs reference: altitude "
-        f"{err.get('alt_mean_pct', float('nan')):.4f} %, Mach "
-        f"{err.get('mach_mean_pct', float('nan')):.4f} %"
+        f"{err.get('alt_mean_pct', float('nan')):.2g} %, Mach "
+        f"{err.get('mach_mean_pct', float('nan')):.2g} % (metric floor "
+        f"{_pct(floor.get('error_pct'))})" + (f"\n  calls to accuracy: {below}" if below else "")
     )

@@ -566,9 +566,11 @@ class Study:
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The candidates off the failed points' neighbourhood and out of the regions the
         failure model predicts to fail (orchestrator/core/failures.py). Final transient
-        failures (a node, not the point) do not count; rejected results do."""
+        failures (a node, not the point) and results of a wrong adapter do not count;
+        implausible and outlier results do."""
         f = self.config.failures
-        failed = [r.z for r in self.record.doe if not r.ok and r.failure_class != "transient"]
+        not_the_point = ("transient", REFUSED)
+        failed = [r.z for r in self.record.doe if not r.ok and r.failure_class not in not_the_point]
         if not failed:
             return z_k, variance
         ok = [r.z for r in self.record.doe if r.ok]

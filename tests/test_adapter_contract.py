@@ -283,3 +283,18 @@ def test_adapter_check_on_a_plugin(installed_plugin, tmp_path, capsys):  # noqa:
     )
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "'scael'" in err and "Traceback" not in err
+
+
+def test_adapter_check_flags_a_finite_garbage_output(tmp_path, capsys):
+    toml = tmp_path / "cmd.toml"
+    toml.write_text(
+        "[adapter]\n"
+        f'command = ["{sys.executable}", "{FAKE_SOLVER}", "huge-cd", "params.in"]\n'
+        'parameters_file = "params.in"\n'
+        'output = { format = "json", file = "results.json" }\n'
+        'workdir_root = "runs"\n'
+    )
+    code, out = check(["--adapter", "command", "--adapter-config", str(toml)], capsys)
+    assert code == 1 and out["ok"] and not out["plausible"]
+    assert out["message"].startswith("implausible: CD = 1e+30 outside [-5, 5]")
+    assert out["diagnostics"] == {"residual": 3e-5}

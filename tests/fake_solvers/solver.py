@@ -11,6 +11,7 @@ nan          writes CL = NaN                nothing      writes no results at al
 fail-marker  writes the 'fail' marker file  dakota-fail  results.txt says 'FAIL'
 truncated    writes half of results.json    partial      writes results.json without Cm
 stray        leaves a background child running and exits 0 after writing results
+huge-cd      writes a finite but absurd CD = 1e30 (and a diagnostic key)
 """
 
 from __future__ import annotations
@@ -71,6 +72,8 @@ def main(mode: str, params: Path) -> int:
     elif mode == "stray":
         Path("pids.txt").write_text(f"{os.getpid()} {spawn_child().pid}\n")
         Path("results.json").write_text(text)
+    elif mode == "huge-cd":
+        Path("results.json").write_text(json.dumps(y | {"CD": 1e30, "residual": 3e-5}))
     elif mode != "nothing":
         print(f"unknown mode {mode}", file=sys.stderr)
         return 2

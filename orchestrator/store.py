@@ -2,7 +2,8 @@
 
 Layout (documented in docs/store.md)::
 
-    /                      attrs: format, study, strategy, seed, config (JSON), written
+    /                      attrs: format, study, strategy, seed, config (JSON), written,
+                           provenance (JSON: versions, git commit, config hash)
     /doe                   one row per finished job (ok or failed), in finishing order
         z (n,6) y (n,4; NaN when failed) job_id iteration attempt worker wall_s
         status ("ok"|"failed") failure_class message log_tail
@@ -27,6 +28,7 @@ import json
 import os
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -149,6 +151,7 @@ class StudyRecord:
     stop_message: str = ""
     reference: TrajectoryArrays | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    provenance: dict[str, Any] = field(default_factory=dict)  # orchestrator/provenance.py
 
     def ok_arrays(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(Z, Y) of the successful evaluations, the GP training set."""
@@ -264,6 +267,7 @@ def write_snapshot(path: str | Path, record: StudyRecord) -> None:
                 "config": record.config_json,
                 "written": time.time(),
                 "extra": json.dumps(record.extra),
+                "provenance": json.dumps(record.provenance),
             }
         )
         _write_doe(f.create_group("doe"), record.doe)
@@ -317,6 +321,7 @@ def read_snapshot(path: str | Path) -> StudyRecord:
             config_json=_plain(f.attrs["config"]),
             doe=_read_doe(f["doe"]),
             extra=json.loads(_plain(f.attrs.get("extra", "{}"))),
+            provenance=json.loads(_plain(f.attrs.get("provenance", "{}"))),
         )
         for name in sorted(f["iterations"]):
             g = f["iterations"][name]
@@ -390,15 +395,23 @@ class StudyStore:
         return cls(path, load_study(path))
 
     def submitted(self, job_id: str, z: NDArray[np.float64], iteration: int) -> None:
+        self.submitted_many([(job_id, z, iteration)])
+
+    def submitted_many(self, jobs: Sequence[tuple[str, NDArray[np.float64], int]]) -> None:
+        """Journal jobs (job id, z, iteration) as submitted with one fsync (group commit)."""
         with self.lock:
-            self.record.pending[job_id] = (np.asarray(z, float), iteration)
+            for job_id, z, iteration in jobs:
+                self.record.pending[job_id] = (np.asarray(z, float), iteration)
             self.journal.append(
-                {
-                    "event": "submitted",
-                    "job_id": job_id,
-                    "z": list(map(float, z)),
-                    "iteration": iteration,
-                }
+                *(
+                    {
+                        "event": "submitted",
+                        "job_id": job_id,
+                        "z": list(map(float, z)),
+                        "iteration": iteration,
+                    }
+                    for job_id, z, iteration in jobs
+                )
             )
 
     def finished(self, *rows: DoeRow) -> list[DoeRow]:

@@ -102,13 +102,14 @@ def test_a_garbage_cd_is_rejected_with_a_reason_and_the_study_is_right(reference
 
 
 def test_a_one_off_outlier_is_re_evaluated_and_only_the_repeat_is_kept(reference):
-    # call 21 is the first infill point: CD x 1.5 (inside the bounds), once
+    # call 21 is the first infill point: CD + 0.5 (inside the bounds, ~50 standard
+    # deviations off any fit of the 20-point DoE), once
     count = {"n": 0}
 
     def glitch(z):
         count["n"] += 1
         y = evaluate_point(z)
-        return y * np.array([1.5, 1, 1, 1]) if count["n"] == 21 else y
+        return y + np.array([0.5, 0, 0, 0]) if count["n"] == 21 else y
 
     cfg = config(stop={"budget": 40}, plausibility={"outlier_sigma": 6.0})
     study = Study(cfg, LocalEvaluator(glitch), reference=reference)
@@ -170,16 +171,19 @@ def fails_near_first_infill():
 
 
 def test_a_failed_point_and_its_neighbourhood_are_never_requested_again(reference):
-    function, sent, domain = fails_near_first_infill()
+    function, _, domain = fails_near_first_infill()
     study = Study(config(stop={"budget": 40}), LocalEvaluator(function), reference=reference)
     study.run()
-    failed = [r for r in study.record.doe if r.failure_class == "permanent"]
-    assert failed
-    u_failed = domain.to_unit(np.array([r.z for r in failed]))
-    first = study.record.doe.index(failed[0])
-    for z in sent[first + 1 :]:
-        d = np.linalg.norm(u_failed - domain.to_unit(np.atleast_2d(z)), axis=1)
-        assert d.min() >= 0.02 - 1e-12
+    rows = study.record.doe
+    failed = [r for r in rows if r.failure_class == "permanent"]
+    assert failed and len(rows) > rows.index(failed[0]) + 3
+    for row in rows:  # every point chosen after a failure keeps away from it
+        earlier = [f.z for f in failed if f.iteration < row.iteration]
+        if earlier:
+            d = np.linalg.norm(
+                domain.to_unit(np.array(earlier)) - domain.to_unit(row.z[None]), axis=1
+            )
+            assert d.min() >= 0.02 - 1e-12, (row.job_id, d.min())
 
 
 def test_an_iteration_whose_points_all_failed_does_not_count_toward_stagnation():

@@ -107,7 +107,7 @@ def test_wrong_adapter_refused_hanging_callable_retried_study_finishes(tmp_path,
         stdout=subprocess.PIPE,
     )
     worker = [*ALTRAJ, "worker", "--study", "ad", "--connect", endpoint]
-    wrong = spawn(procs, [*worker, "--id", "wrong"], tmp_path / "wrong.err")
+    wrong = spawn(procs, [*worker, "--id", "wrong", "--quiet"], tmp_path / "wrong.err")
     assert wrong.wait(60) == 2, (tmp_path / "wrong.err").read_text()
     err = (tmp_path / "wrong.err").read_text().strip().splitlines()
     assert len(err) == 1 and "declares adapter 'python 0.1.0" in err[0], err

@@ -10,7 +10,10 @@ other exception as a ``permanent`` one with the traceback tail.
 
 Signals: the first SIGTERM/SIGINT finishes the current job, sends its result and
 exits; a second one abandons the job (the token disappears, the orchestrator
-re-queues it). ``--drain`` exits once the orchestrator has no job to give.
+re-queues it). ``--drain`` exits once the orchestrator has no job to give; without
+``--stay`` the worker exits after the study's ``finished`` progress event (not after
+a stop on request, which ``--resume`` may continue). One line on stderr on connect
+and on exit (``--quiet``: none); ``-v`` logs one line per job.
 ``--processes N`` runs N independent worker processes (altraj.worker.pool).
 """
 
@@ -21,6 +24,7 @@ import logging
 import os
 import signal
 import socket
+import sys
 import threading
 import time
 import traceback
@@ -43,6 +47,7 @@ from altraj.common.messages import (
     JobRequest,
     MessageError,
     NoJob,
+    Progress,
     Result,
     Status,
     decode,
@@ -68,6 +73,7 @@ WORKER_LEASE_MS = 2000  # Zenoh link lease: a frozen worker is noticed in about 
 PULL_TIMEOUT_S = 10.0  # far above the orchestrator's hold time
 RESULT_TIMEOUT_S = 10.0
 BACKOFF_MIN_S, BACKOFF_MAX_S = 0.05, 2.0
+STATUS_RETRY_S = 0.5  # while the orchestrator's study is not up yet
 
 
 class AdapterMismatch(UserError):
@@ -88,6 +94,8 @@ class WorkerOptions:
     adapter_options: dict[str, Any] = field(default_factory=dict)
     worker_id: str = ""
     drain: bool = False
+    stay: bool = False  # keep serving after the study finishes (the next study, a resume)
+    quiet: bool = False  # no line on connect and exit
     adapter_base_dir: str = ""  # where relative adapter option paths are taken from
     cores_per_job: int = 1
     job_timeout_s: float | None = None  # in-process adapters run in a killable child
@@ -182,11 +190,21 @@ class Worker:
         }
         self.jobs_done = 0
         self._adapter_checked = False
+        self.finished_reason = ""  # set when the study's "finished" event arrives
 
     def run(self) -> int:
-        """Serve jobs until stopped (or, with drain, until no job is given); returns 0."""
+        """Serve jobs until stopped (or, with drain, until no job is given); returns 0.
+        Raises :class:`~altraj.common.vehicle.VehicleMismatch` (one line) if the adapter
+        models another vehicle than the study's."""
+        if not self._bind_vehicle():
+            return 0
         token = self.session.liveliness().declare_token(self.keys.worker(self.worker_id))
-        log.info("worker %s serving study %s", self.worker_id, self.keys.study)
+        finished = self._watch_for_the_end()
+        self._say(
+            f"altraj worker {self.worker_id}: connected to "
+            f"{', '.join(self.options.transport.connect) or 'the Zenoh network'}, "
+            f"study {self.keys.study!r}, adapter {self.capabilities['adapter']}"
+        )
         backoff = BACKOFF_MIN_S
         job: Job | None = None
         try:
@@ -206,34 +224,98 @@ class Worker:
                         continue
                 if not self._adapter_checked:
                     self._check_adapter()
-                ack = self._send(self._evaluate(job))
+                result = self._evaluate(job)
+                ack = self._send(result)
                 self.jobs_done += 1
+                log.info(
+                    "job %s (attempt %d) %s in %.3g s, %s",
+                    job.job_id,
+                    job.attempt,
+                    "failed" if result.failure is not None else "done",
+                    result.wall_s,
+                    ack.status,
+                )
                 job = ack.job
         finally:
+            if finished is not None:
+                finished.undeclare()
             token.undeclare()
+        if self.finished_reason:
+            self._say(
+                f"altraj worker {self.worker_id}: study {self.keys.study!r} finished "
+                f"({self.finished_reason}) after {self.jobs_done} jobs here; exiting"
+            )
         return 0
 
-    def _check_adapter(self) -> None:
-        """Before the first job: raise :class:`AdapterMismatch` if the study declares
-        another adapter (name, version or config hash) than this worker's. A study
-        that declares none, or an orchestrator that does not answer, accepts any."""
+    def _say(self, line: str) -> None:
+        if not self.options.quiet:
+            print(line, file=sys.stderr, flush=True)
+
+    def _watch_for_the_end(self) -> zenoh.Subscriber | None:
+        """Subscribe to the study's progress: its ``finished`` event stops this worker
+        after its current job (unless ``stay``, or the study was only stopped on
+        request and may be resumed)."""
+        if self.options.stay:
+            return None
+
+        def on_progress(sample: zenoh.Sample) -> None:
+            try:
+                event = decode(Progress, sample.payload.to_bytes())
+            except MessageError:
+                return
+            reason = str(event.data.get("reason", ""))
+            if event.event == "finished" and reason != "stopped":
+                self.finished_reason = reason or "finished"
+                self.stop.set()
+
+        return self.session.declare_subscriber(self.keys.progress, on_progress)
+
+    def _bind_vehicle(self) -> bool:
+        """Give an adapter with a ``use_vehicle`` hook the study's vehicle, read from the
+        study status (docs/protocol.md, "The study's vehicle"), before the first job;
+        False if stopped while waiting for the study to be up."""
+        use_vehicle = getattr(self.adapter, "use_vehicle", None)
+        if use_vehicle is None:
+            return True
+        while not self.stop.is_set():
+            status = self._status()
+            if status is not None and "error" not in status.study_status:
+                vehicle = status.study_status.get("vehicle")
+                if isinstance(vehicle, dict):
+                    use_vehicle(vehicle)
+                else:
+                    log.warning("the study publishes no vehicle: the adapter keeps its own")
+                return True
+            self.stop.wait(STATUS_RETRY_S)
+        return False
+
+    def _status(self) -> Status | None:
+        """The study's status, or None if no orchestrator answered."""
         for reply in self.session.get(self.keys.status, timeout=PULL_TIMEOUT_S):
             if reply.ok is None:
                 continue
             try:
-                status = decode(Status, reply.ok.payload.to_bytes())
+                return decode(Status, reply.ok.payload.to_bytes())
             except MessageError as exc:
-                log.error("unreadable status reply: %s", exc.reason)
-                continue
-            declared = status.study_status.get("adapter")
-            if isinstance(declared, str) and declared and declared != self.adapter_id:
-                raise AdapterMismatch(
-                    f"study {self.keys.study!r} declares adapter {declared!r}; this worker "
-                    f"runs {self.adapter_id!r} (start it with the study's --adapter and "
-                    "--adapter-config)"
-                )
-            self._adapter_checked = True
+                log.error("unreadable status: %s", exc.reason)
+        return None
+
+    def _check_adapter(self) -> None:
+        """Before the first job: raise :class:`AdapterMismatch` if the study declares
+        another adapter (name, version or config hash) than this worker's. A study
+        that declares none accepts any; without an answer the check waits for the next
+        job."""
+        status = self._status()
+        if status is None:
             return
+        declared = status.study_status.get("adapter")
+        if isinstance(declared, str) and declared and declared != self.adapter_id:
+            raise AdapterMismatch(
+                f"study {self.keys.study!r} declares adapter {declared!r}; this worker "
+                f"runs {self.adapter_id!r} (start it with the study's --adapter and "
+                "--adapter-config)"
+            )
+        self._adapter_checked = True
 
     def _pull(self) -> Job | NoJob | None:
         """One pull; None when no orchestrator answered (not up, or timed out)."""
@@ -400,8 +482,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--processes", type=int, default=1, metavar="N", help="worker processes")
     parser.add_argument("--drain", action="store_true", help="exit once no job is given")
+    parser.add_argument(
+        "--stay",
+        action="store_true",
+        help="keep serving after the study finishes (default: exit when it does)",
+    )
+    parser.add_argument(
+        "--quiet", action="store_true", help="no line on stderr on connect and on exit"
+    )
     parser.add_argument("--id", dest="worker_id", default="", help="worker id (default host-pid)")
-    parser.add_argument("-v", "--verbose", action="store_true", help="log every job")
+    parser.add_argument("-v", "--verbose", action="store_true", help="one log line per job")
     add_transport_arguments(parser)
 
 
@@ -423,6 +513,8 @@ def options_from_args(args: argparse.Namespace) -> WorkerOptions:
         adapter_base_dir=str(spec.base_dir),
         cores_per_job=args.cores_per_job,
         job_timeout_s=args.job_timeout,
+        stay=args.stay,
+        quiet=args.quiet,
     )
 
 

@@ -4,12 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
-import sys
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from altraj.common.errors import UserError
 from altraj.orchestrator.commands.common_args import (
@@ -17,9 +15,16 @@ from altraj.orchestrator.commands.common_args import (
     config_from_args,
     print_json,
 )
+from altraj.orchestrator.commands.output import (
+    ProgressPrinter,
+    announced_reference,
+    print_summary,
+)
 from altraj.orchestrator.config import StudyConfig, parse_config
-from altraj.orchestrator.study import StudySummary
 from altraj.worker.adapters.spec import add_adapter_arguments, spec_from_args
+
+if TYPE_CHECKING:  # the loop imports scipy (~0.5 s): not for --help or a bad argument
+    from altraj.orchestrator.study import StudySummary
 
 
 def add_study_overrides(parser: argparse.ArgumentParser) -> None:
@@ -112,30 +117,12 @@ def cache_dir(out: str | None) -> Path:
     return Path(base) / "altraj"
 
 
-def progress_printer(event: dict[str, Any]) -> None:
-    """One line per iteration on stderr: iteration, calls, max std, trajectory change."""
-    if event["event"] != "iteration":
-        return
-    change = event["change"]
-    change_s = "-" if change is None or math.isinf(change) else f"{change:.2e}"
-    std = " ".join(f"{s:.2e}" for s in event["max_std"])
-    err = ""
-    if "alt_mean_pct" in event:
-        err = f"  err h {event['alt_mean_pct']:.2e}% M {event['mach_mean_pct']:.2e}%"
-    filled = min(20, round(20 * event["calls"] / max(event["budget"], 1)))
-    bar = "#" * filled + "." * (20 - filled)
-    print(
-        f"iter {event['iteration']:3d}  [{bar}] {event['calls']:4d}/{event['budget']} calls  "
-        f"max std [{std}]  "
-        f"change {change_s}  t_end {event['t_end_s']:.1f} s{err}",
-        file=sys.stderr,
-        flush=True,
-    )
+progress_printer = ProgressPrinter()  # the progress table on stderr (commands/output.py)
 
 
 def run(args: argparse.Namespace) -> int:
     from altraj.orchestrator.evaluator import LocalEvaluator
-    from altraj.orchestrator.reference import cached_reference, exact_model, load_reference
+    from altraj.orchestrator.reference import exact_model, load_reference
     from altraj.orchestrator.store import StudyStore
     from altraj.orchestrator.study import Study, new_record
 
@@ -156,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
     reference = (  # a direct reference of the user's code costs thousands of its calls
         load_reference(args.reference)
         if args.reference
-        else cached_reference(config, cache_dir(args.out))
+        else announced_reference(config, cache_dir(args.out), args.quiet)
         if builtin
         else None
     )
@@ -194,29 +181,3 @@ def summary_dict(summary: StudySummary) -> dict[str, Any]:
     0.001 % of the larger of the altitude and Mach mean errors; null where not reached)
     and the metric's floor (``metric_floor``); docs/benchmarks.md, "Accuracy"."""
     return asdict(summary)
-
-
-def _pct(value: float | None) -> str:
-    return "-" if value is None else f"{value:.2g} %"
-
-
-def print_summary(summary: StudySummary, out: str | None) -> None:
-    """A short human summary on stdout."""
-    err = summary.error_vs_reference or {}
-    floor = summary.metric_floor or {}
-    where = f"; store {out}" if out else ""
-    reached = summary.calls_to_accuracy or {}
-    below = ", ".join(
-        f"{level} %: {'not reached' if calls is None else f'{calls} calls'}"
-        + (" (below the floor)" if floor and float(level) < floor["error_pct"] else "")
-        for level, calls in reached.items()
-    )
-    print(
-        f"study ({summary.strategy}, seed {summary.seed}): {summary.exact_calls} exact calls "
-        f"({summary.failed_calls} failed), {summary.iterations} iterations, "
-        f"{summary.wall_s:.1f} s{where}\n  stopped by {summary.stop_reason}: "
-        f"{summary.stop_message}\n  error vs reference: altitude "
-        f"{err.get('alt_mean_pct', float('nan')):.2g} %, Mach "
-        f"{err.get('mach_mean_pct', float('nan')):.2g} % (metric floor "
-        f"{_pct(floor.get('error_pct'))})" + (f"\n  calls to accuracy: {below}" if below else "")
-    )

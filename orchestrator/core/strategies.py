@@ -26,7 +26,13 @@ from numpy.typing import NDArray
 
 from altraj.common.domain import N_Z, Domain
 from altraj.orchestrator.config import StudyConfig
-from altraj.orchestrator.core.infill import DEDUP_TOL, select_batch, select_gp, select_random
+from altraj.orchestrator.core.infill import (
+    DEDUP_TOL,
+    Tolerance,
+    select_batch,
+    select_gp,
+    select_random,
+)
 from altraj.orchestrator.core.registry import Registry
 
 if TYPE_CHECKING:
@@ -44,7 +50,9 @@ class InfillContext:
     (original units squared); ``done`` (n, 6) the DoE inputs (failed ones included),
     ``pending`` (p, 6) the jobs in flight; ``iteration`` the loop's iteration index;
     ``extra`` anything the loop computed for strategies that asked for it (e.g. the
-    trajectory error estimate under ``"error_estimate"``).
+    trajectory error estimate under ``"error_estimate"``); ``dedup_tol`` the duplicate
+    radius (:mod:`altraj.orchestrator.core.infill`, "Duplicates"; the loop's is tied to
+    the GP length scales).
     """
 
     candidates: Array
@@ -55,6 +63,7 @@ class InfillContext:
     bank: GPBank
     iteration: int
     extra: dict[str, Any]
+    dedup_tol: Tolerance = DEDUP_TOL
 
     @property
     def known(self) -> Array:
@@ -89,7 +98,7 @@ class InfillStrategy(ABC):
             context.done,
             context.domain,
             pending=context.pending,
-            dedup_tol=DEDUP_TOL,
+            dedup_tol=context.dedup_tol,
         )
         return np.asarray(chosen).reshape(-1, N_Z)
 
@@ -103,7 +112,7 @@ class GpInfill(InfillStrategy):
 
     def select(self, context: InfillContext) -> Array:
         _, chosen = select_gp(
-            context.candidates, context.variance, context.known, context.domain, DEDUP_TOL
+            context.candidates, context.variance, context.known, context.domain, context.dedup_tol
         )
         return np.asarray(chosen).reshape(-1, N_Z)
 
@@ -122,7 +131,12 @@ class RandomInfill(InfillStrategy):
 
     def select_batch(self, context: InfillContext, k: int) -> Array:
         _, chosen = select_random(
-            context.candidates, k, context.known, context.domain, self._rng(context), DEDUP_TOL
+            context.candidates,
+            k,
+            context.known,
+            context.domain,
+            self._rng(context),
+            context.dedup_tol,
         )
         return np.asarray(chosen).reshape(-1, N_Z)
 

@@ -298,3 +298,22 @@ def test_adapter_check_flags_a_finite_garbage_output(tmp_path, capsys):
     assert code == 1 and out["ok"] and not out["plausible"]
     assert out["message"].startswith("implausible: CD = 1e+30 outside [-5, 5]")
     assert out["diagnostics"] == {"residual": 3e-5}
+
+
+def test_the_studys_vehicle_reaches_a_model_running_in_a_child():
+    from altraj.common.vehicle import VEHICLE
+    from altraj.worker.models.representative import RepresentativeModel
+
+    other = VEHICLE.configurable() | {
+        "dry_cg_x_fraction": VEHICLE.configurable()["dry_cg_x_fraction"] * 1.05
+    }
+    z = np.array([25000.0, 6.0, 3.0, 0.0, 0.02, 500.0])
+    adapter = build_adapter(AdapterSpec("representative"), job_timeout_s=30.0)
+    try:
+        adapter.use_vehicle(other)
+        y = adapter.evaluate(z, job_id="j", attempt=1)
+    finally:
+        adapter.close()
+    expected = RepresentativeModel(VEHICLE.with_overrides(other)).evaluate_point(z)
+    np.testing.assert_array_equal(y, expected)
+    assert not np.array_equal(y, evaluate_point(z))

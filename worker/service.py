@@ -126,8 +126,13 @@ def build_adapter(
     context = {"base_dir": spec.base_dir, "cores": cores, "worker_id": worker_id}
     if job_timeout_s is None or spec.name == "command":
         return spec.build(**context)
-    spec.build(**context).close()  # check the options here: a mistake is one line now
-    return IsolatedAdapter(spec.name, spec.options, context, timeout_s=job_timeout_s)
+    probe = spec.build(**context)  # check the options here: a mistake is one line now
+    has_vehicle_hook = callable(getattr(probe, "use_vehicle", None))
+    probe.close()
+    adapter = IsolatedAdapter(spec.name, spec.options, context, timeout_s=job_timeout_s)
+    if has_vehicle_hook:
+        adapter.forward_vehicle_hook()
+    return adapter
 
 
 def check_job_limits(cores: int, timeout_s: float | None) -> None:

@@ -49,6 +49,13 @@ def _child(conn: Connection, name: str, options: dict[str, Any], context: dict[s
                 request = conn.recv()
             except EOFError:  # the worker is gone
                 return
+            if request[0] == "vehicle":  # the study's vehicle (docs/protocol.md)
+                try:
+                    adapter.use_vehicle(request[1])
+                    conn.send(("ready",))
+                except Exception as exc:
+                    conn.send(("error", f"{exc}"))
+                continue
             if request[0] != "eval":
                 return
             _, z, job_id, attempt = request
@@ -88,7 +95,27 @@ class IsolatedAdapter:
         self._mp = multiprocessing.get_context("spawn")
         self._proc: BaseProcess | None = None
         self._conn: Connection | None = None
+        self._vehicle: dict[str, Any] | None = None  # re-sent to every fresh child
         self._start()  # a configuration error shows when the worker starts, not at job 1
+
+    def forward_vehicle_hook(self) -> None:
+        """Give this wrapper the ``use_vehicle`` hook of the adapter it runs (the worker
+        calls it with the study's vehicle before the first job)."""
+        self.use_vehicle = self._use_vehicle
+
+    def _use_vehicle(self, vehicle: dict[str, Any]) -> None:
+        """Pass the study's vehicle to the child's adapter (and to any later child);
+        its refusal is raised here as one line."""
+        self._vehicle = dict(vehicle)
+        self._send_vehicle()
+
+    def _send_vehicle(self) -> None:
+        if self._vehicle is None or self._conn is None:
+            return
+        self._conn.send(("vehicle", self._vehicle))
+        reply = self._conn.recv()
+        if reply[0] == "error":
+            raise AdapterConfigError(reply[1])
 
     def _start(self) -> None:
         parent, child = self._mp.Pipe()
@@ -112,6 +139,7 @@ class IsolatedAdapter:
             proc.join(self.kill_grace_s)
             raise AdapterConfigError(reply[1])
         self._proc, self._conn = proc, parent
+        self._send_vehicle()
 
     def _kill(self, proc: BaseProcess) -> None:
         proc.terminate()

@@ -296,12 +296,18 @@ class PlausibilityConfig(_Section):
     more (kept if the code reproduces it), ``quarantine`` drops it, ``accept`` keeps it.
     """
 
-    cd: tuple[float, float] | None = None
-    cl: tuple[float, float] | None = None
-    cm: tuple[float, float] | None = None
-    mdot_air_kg_s: tuple[float, float] | None = None
-    outlier_sigma: float = Field(12.0, gt=0)
-    outlier_min_points: int = Field(12, ge=2)
+    cd: tuple[float, float] | None = Field(None, description="[lo, hi] of CD (unset: -5, 5)")
+    cl: tuple[float, float] | None = Field(None, description="[lo, hi] of CL (unset: -5, 5)")
+    cm: tuple[float, float] | None = Field(None, description="[lo, hi] of Cm (unset: -5, 5)")
+    mdot_air_kg_s: tuple[float, float] | None = Field(
+        None, description="[lo, hi] of mdot_air [kg/s] (unset: 0, rho V S at h_min, M_max)"
+    )
+    outlier_sigma: float = Field(
+        12.0, gt=0, description="predictive standard deviations that make a result suspect"
+    )
+    outlier_min_points: int = Field(
+        12, ge=2, description="DoE points the surrogate needs before the outlier test"
+    )
     outlier_policy: Literal["reevaluate", "quarantine", "accept"] = "reevaluate"
 
     @model_validator(mode="after")

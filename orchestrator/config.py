@@ -302,11 +302,13 @@ class PlausibilityConfig(_Section):
     mdot_air_kg_s: tuple[float, float] | None = Field(
         None, description="[lo, hi] of mdot_air [kg/s] (unset: 0, rho V S at h_min, M_max)"
     )
+    # 50 and 15: legitimate results of the representative model reached 28.5 predictive
+    # standard deviations on a 10-point DoE, at most 7.9 on 20 points (docs/adapters.md)
     outlier_sigma: float = Field(
-        12.0, gt=0, description="predictive standard deviations that make a result suspect"
+        50.0, gt=0, description="predictive standard deviations that make a result suspect"
     )
     outlier_min_points: int = Field(
-        12, ge=2, description="DoE points the surrogate needs before the outlier test"
+        15, ge=2, description="DoE points the surrogate needs before the outlier test"
     )
     outlier_policy: Literal["reevaluate", "quarantine", "accept"] = "reevaluate"
 

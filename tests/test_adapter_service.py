@@ -118,8 +118,12 @@ def test_wrong_adapter_refused_hanging_callable_retried_study_finishes(tmp_path,
     assert orchestrator.returncode == 0, (tmp_path / "orchestrator.err").read_text()
     summary = json.loads(out)
     assert summary["exact_calls"] == 8 and summary["failed_calls"] == 0
-    right.send_signal(signal.SIGTERM)
-    assert right.wait(30) == 0
+    try:  # a worker exits by itself when its study finishes
+        right.wait(30)
+    except subprocess.TimeoutExpired:
+        right.send_signal(signal.SIGTERM)
+        right.wait(30)
+    assert right.returncode == 0
     log = (tmp_path / "right.err").read_text()
     assert "timed out after 2 s" in log and log.count("done in") >= 8
 

@@ -21,6 +21,7 @@ from altraj.orchestrator.commands.output import (
     print_summary,
 )
 from altraj.orchestrator.config import StudyConfig, parse_config
+from altraj.worker.adapters.spec import add_adapter_arguments, spec_from_args
 
 if TYPE_CHECKING:  # the loop imports scipy (~0.5 s): not for --help or a bad argument
     from altraj.orchestrator.study import StudySummary
@@ -43,6 +44,7 @@ def add_study_overrides(parser: argparse.ArgumentParser) -> None:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_argument(parser)
     add_study_overrides(parser)
+    add_adapter_arguments(parser)
     parser.add_argument("--out", metavar="FILE.h5", help="study store (HDF5 + journal)")
     parser.add_argument("--resume", action="store_true", help="continue the study in --out")
     add_force_argument(parser)
@@ -136,23 +138,35 @@ def run(args: argparse.Namespace) -> int:
         store = None
         if args.out:
             writable_store(args.out, args.force)  # before the reference is computed
-    reference = (
+    spec = spec_from_args(args)
+    builtin = spec.name == "representative"
+    reference = (  # a direct reference of the user's code costs thousands of its calls
         load_reference(args.reference)
         if args.reference
         else announced_reference(config, cache_dir(args.out), args.quiet)
+        if builtin
+        else None
     )
-    if not args.resume and args.out:  # only now: a failed start leaves no empty store
-        store = StudyStore.create(writable_store(args.out, args.force), new_record(config))
-    study = Study(
-        config,
-        LocalEvaluator(
-            exact_model(config).evaluate_point, max_attempts=config.failures.max_attempts
-        ),
-        store=store,
-        reference=reference,
-        on_progress=None if args.quiet else progress_printer,
-    )
-    summary = study.run()
+    # the built-in model of the scenario's own vehicle, or the user's adapter
+    adapter = None if builtin and not spec.options else spec.build()
+    function = exact_model(config).evaluate_point if adapter is None else adapter
+    try:
+        if not args.resume and args.out:  # only now: a failed start leaves no empty store
+            store = StudyStore.create(writable_store(args.out, args.force), new_record(config))
+        study = Study(
+            config,
+            LocalEvaluator(
+                function, max_attempts=config.failures.max_attempts, adapter=spec.identity
+            ),
+            store=store,
+            reference=reference,
+            on_progress=None if args.quiet else progress_printer,
+            adapter=spec.identity,
+        )
+        summary = study.run()
+    finally:
+        if adapter is not None:
+            adapter.close()
     if store is not None:
         store.close()
     if args.json:

@@ -27,6 +27,7 @@ import os
 import signal
 import sys
 import threading
+import time
 import tomllib
 from pathlib import Path
 from types import FrameType
@@ -449,6 +450,24 @@ def _auth_entries(auth: AuthConfig) -> dict[str, Any]:
     if auth.dictionary_file is not None:
         out[prefix + "dictionary_file"] = str(auth.dictionary_file)
     return out
+
+
+def undeclare(entity: Any, attempts: int = 200, wait_s: float = 0.005) -> None:
+    """``entity.undeclare()`` (a subscriber, queryable or liveliness token), retried
+    while zenoh-python refuses with ``RuntimeError: Already borrowed``: another thread
+    (a callback still running on that object) holds it for a moment, PyO3's runtime
+    borrow check. Seen in CI when a dispatcher closed while it answered a query; a
+    held borrow lasts microseconds, so ``attempts`` x ``wait_s`` (1 s) is ample; after
+    that the error is raised."""
+    for _ in range(attempts - 1):
+        try:
+            entity.undeclare()
+            return
+        except RuntimeError as exc:
+            if "borrowed" not in str(exc):
+                raise
+            time.sleep(wait_s)
+    entity.undeclare()
 
 
 def open_session(cfg: TransportConfig) -> zenoh.Session:

@@ -78,6 +78,7 @@ from altraj.common.messages import (
     WorkerStatus,
     decode,
 )
+from altraj.common.session import undeclare
 from altraj.orchestrator.evaluator import EvaluationResult
 from altraj.worker.adapters.base import FailureClass
 
@@ -263,7 +264,7 @@ class Dispatcher:
             return
         self._closed = True
         for entity in reversed(self._declared):
-            entity.undeclare()
+            undeclare(entity)
         self._declared.clear()
         if self._thread is not None:
             self._events.put(("stop", None))

@@ -60,6 +60,7 @@ from altraj.common.session import (
     connect_timeout_from_args,
     open_until,
     transport_from_args,
+    undeclare,
 )
 from altraj.worker.adapters.base import Adapter, AdapterFailure, FailureClass, split_output
 from altraj.worker.adapters.isolated import IsolatedAdapter
@@ -248,8 +249,8 @@ class Worker:
                 job = ack.job
         finally:
             if finished is not None:
-                finished.undeclare()
-            token.undeclare()
+                undeclare(finished)
+            undeclare(token)
         if self.finished_reason:
             self._say(
                 f"altraj worker {self.worker_id}: study {self.keys.study!r} finished "

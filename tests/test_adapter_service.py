@@ -109,9 +109,11 @@ def test_wrong_adapter_refused_hanging_callable_retried_study_finishes(tmp_path,
     worker = [*ALTRAJ, "worker", "--study", "ad", "--connect", endpoint]
     wrong = spawn(procs, [*worker, "--id", "wrong", "--quiet"], tmp_path / "wrong.err")
     assert wrong.wait(60) == 2, (tmp_path / "wrong.err").read_text()
-    err = (tmp_path / "wrong.err").read_text().strip().splitlines()
-    assert len(err) == 1 and "declares adapter 'python 0.1.0" in err[0], err
-    assert err[0].startswith("altraj worker: error:") and "runs 'representative" in err[0]
+    text = (tmp_path / "wrong.err").read_text()
+    errors = [line for line in text.splitlines() if "error" in line]  # besides "waiting..."
+    assert len(errors) == 1 and "Traceback" not in text, text
+    assert errors[0].startswith("altraj worker: error:"), errors
+    assert "declares adapter 'python 0.1.0" in errors[0] and "runs 'representative" in errors[0]
 
     right = spawn(procs, [*worker, *adapter_args, "--id", "right", "-v"], tmp_path / "right.err")
     out, _ = orchestrator.communicate(timeout=300)

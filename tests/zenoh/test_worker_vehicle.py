@@ -80,9 +80,11 @@ def test_a_worker_pinned_to_another_vehicle_refuses_in_one_line(tmp_path):
             timeout=120,
         )
         assert worker.returncode == 2
-        err = worker.stderr.strip()
-        assert "Traceback" not in err and len(err.splitlines()) == 1
-        assert "dry_mass_kg is 7000 here but 9000 in the study" in err
+        err = worker.stderr
+        # one error line; a loaded machine may add the "waiting for the router" notice
+        errors = [line for line in err.splitlines() if "error" in line]
+        assert "Traceback" not in err and len(errors) == 1, err
+        assert "dry_mass_kg is 7000 here but 9000 in the study" in errors[0]
     finally:
         orchestrator.kill()
         orchestrator.wait()

@@ -21,6 +21,7 @@ every idle worker busy with batch points conditioned on the ones in flight).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import threading
 import time
@@ -33,6 +34,7 @@ from numpy.typing import NDArray
 
 from altraj.common.domain import IDX_DELTA
 from altraj.common.errors import UserError
+from altraj.orchestrator import provenance
 from altraj.orchestrator.config import StudyConfig
 from altraj.orchestrator.core.band import (
     N_STORED,
@@ -42,7 +44,14 @@ from altraj.orchestrator.core.band import (
     sample_trajectories,
 )
 from altraj.orchestrator.core.doe import adapted_lhs
+from altraj.orchestrator.core.dynamics import TrimmedDynamics
+from altraj.orchestrator.core.forecast import predicted_stop_calls
 from altraj.orchestrator.core.gp import GPBank
+from altraj.orchestrator.core.infill import (
+    dedup_tolerance,
+    select_farthest,
+    trajectory_candidates,
+)
 from altraj.orchestrator.core.metrics import (
     AccuracyMetric,
     calls_to_accuracy,
@@ -53,6 +62,7 @@ from altraj.orchestrator.core.stop_rules import LoopState, decide, make_stop_rul
 from altraj.orchestrator.core.stopping import StagnationMonitor, StopDecision
 from altraj.orchestrator.core.strategies import STRATEGIES, InfillContext
 from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
+from altraj.orchestrator.core.trim import TrimError
 from altraj.orchestrator.core.updating import UPDATE_POLICIES, UpdatePolicy
 from altraj.orchestrator.evaluator import EvaluationResult, Evaluator
 from altraj.orchestrator.store import (
@@ -225,6 +235,8 @@ class Study:
             "trajectory_change": None if last is None or np.isinf(last.change) else last.change,
             "max_std": None if last is None else last.max_std.tolist(),
             "stop_reason": self.record.stop_reason or None,
+            "predicted_stop": self._predicted_stop(),
+            "vehicle": self.config.vehicle.to_vehicle().configurable(),  # docs/protocol.md
         }
 
     # -- resume -------------------------------------------------------------------------
@@ -448,21 +460,65 @@ class Study:
         z[bad, IDX_DELTA] = float(np.mean(self.config.domain.delta_deg))
         return dataclasses.replace(traj, z=z)
 
-    def _candidates(self, it: IterationRecord) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Where infill may go: the accepted steps of the surrogate trajectory, plus, when
-        the surrogate found no trim, the failing flight condition at elevator settings
-        across the whole range: the exact Cm there is what the GP lacks to trim (the
-        paper is silent; without this a study whose surrogate cannot trim at t = 0
-        would have a single, already known, candidate). Returns (z (m,6), variance (m,4))."""
-        z_k, variance = it.trajectory.z, it.trajectory.std**2
-        if it.trajectory.attrs.get("status") != "no_trim":
-            return z_k, variance
-        sweep = np.repeat(z_k[-1:], TRIM_SWEEP, axis=0)
-        sweep[:, IDX_DELTA] = np.linspace(*self.config.domain.delta_deg, TRIM_SWEEP)
-        return np.vstack([z_k, sweep]), np.vstack([variance, self.bank.predict_variance(sweep)])
+    def _candidates(
+        self, it: IterationRecord
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Where infill may go: the continuous surrogate trajectory (its accepted steps
+        and a grid of ``infill.candidate_step_s`` between them, from the dense output;
+        :func:`trajectory_candidates`), plus, when the surrogate found no trim, the last
+        trimmed flight condition at elevator settings across the whole range: the exact
+        Cm there is what the GP lacks to trim (the paper is silent; without this a study
+        whose surrogate cannot trim at t = 0 would have a single, already known,
+        candidate). Returns (t (m,) [s], NaN for the elevator sweep; z (m, 6);
+        variance (m, 4))."""
+        from altraj.orchestrator.reference import dense_of
 
-    def _infill_context(self, it: IterationRecord) -> InfillContext:
-        z_k, variance = self._candidates(it)
+        arrays = it.trajectory
+        dynamics = TrimmedDynamics(self.config, self.bank)
+        t, z = trajectory_candidates(
+            arrays.t,
+            arrays.z,
+            dense_of(arrays),
+            dynamics.aero_input,
+            self.config.infill.candidate_step_s,
+        )
+        if arrays.attrs.get("status") == "no_trim":
+            sweep = np.repeat(arrays.z[-1:], TRIM_SWEEP, axis=0)
+            sweep[:, IDX_DELTA] = np.linspace(*self.config.domain.delta_deg, TRIM_SWEEP)
+            t, z = np.append(t, np.full(TRIM_SWEEP, np.nan)), np.vstack([z, sweep])
+        return t, z, self.bank.predict_variance(z)
+
+    def _on_trajectory(
+        self,
+        it: IterationRecord,
+        t: NDArray[np.float64],
+        candidates: NDArray[np.float64],
+        chosen: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        """The chosen rows of ``candidates`` (times ``t``) with the elevator trimmed on the
+        surrogate at their time (between steps it was interpolated); steps, sweep rows
+        (t NaN), rows not among the candidates and points where the surrogate cannot
+        trim keep their elevator."""
+        from altraj.orchestrator.reference import dense_of
+
+        dense = dense_of(it.trajectory)
+        dynamics = TrimmedDynamics(self.config, self.bank)
+        z = np.array(chosen, dtype=float).reshape(-1, 6)
+        for row in z:
+            match = np.flatnonzero(np.all(candidates == row, axis=1))
+            tk = t[match[0]] if match.size else np.nan
+            if np.isfinite(tk) and tk not in it.trajectory.t:
+                with contextlib.suppress(TrimError):
+                    row[:] = dynamics.rhs(float(tk), dense([tk])[0])[1]
+        return z
+
+    def _dedup_tol(self) -> NDArray[np.float64]:
+        """Duplicate radii from the fitted length scales (infill.dedup_tolerance)."""
+        return dedup_tolerance(np.exp(self.bank.theta[:, :6]))
+
+    def _infill_context(
+        self, it: IterationRecord, z_k: NDArray[np.float64], variance: NDArray[np.float64]
+    ) -> InfillContext:
         return InfillContext(
             candidates=z_k,
             variance=variance,
@@ -472,14 +528,26 @@ class Study:
             bank=self.bank,
             iteration=it.index,
             extra={},
+            dedup_tol=self._dedup_tol(),
         )
 
     def _select(self, it: IterationRecord) -> NDArray[np.float64]:
-        context = self._infill_context(it)
+        t, z_k, variance = self._candidates(it)
+        context = self._infill_context(it, z_k, variance)
         k = self.config.infill.points_per_iteration
         chosen = self.strategy.select_batch(context, k) if k else self.strategy.select(context)
-        room = self.config.stop.budget - self.calls
-        return np.asarray(chosen).reshape(-1, 6)[: max(room, 0)]
+        chosen = np.asarray(chosen).reshape(-1, 6)
+        if len(chosen) == 0:
+            chosen = self._farthest(context)
+        room = max(self.config.stop.budget - self.calls, 0)
+        return self._on_trajectory(it, t, z_k, chosen[:room])
+
+    def _farthest(self, context: InfillContext) -> NDArray[np.float64]:
+        """The fallback when the strategy found nothing outside the duplicate radius:
+        the candidate farthest from the known points (a study is not 'exhausted' while
+        any candidate is new at all)."""
+        _, z = select_farthest(context.candidates, context.known, self.domain, context.dedup_tol)
+        return z
 
     def _progress_line(self, it: IterationRecord) -> dict[str, Any]:
         attrs = it.trajectory.attrs
@@ -493,7 +561,28 @@ class Study:
             "fit_s": it.fit_s,
             "trajectory_s": it.trajectory_s,
             **{k: attrs[k] for k in ("alt_mean_pct", "mach_mean_pct", "band_width") if k in attrs},
+            "stop_rule": self.config.stop.rule,
+            "tolerance": self.config.stop.tolerance,
+            "below": self.monitor.below,
+            "patience": self.config.stop.patience,
+            "predicted_stop": self._predicted_stop(),
         }
+
+    def _predicted_stop(self) -> int | None:
+        """Exact calls at which the stagnation rule is expected to stop (None: no trend,
+        or the rule has no stagnation part); see :mod:`altraj.orchestrator.core.forecast`."""
+        stop = self.config.stop
+        if "stagnation" not in stop.rule:
+            return None
+        its = self.record.iterations
+        return predicted_stop_calls(
+            [i.n_calls for i in its],
+            [i.change for i in its],
+            stop.tolerance,
+            self.monitor.below,
+            stop.patience,
+            stop.budget,
+        )
 
     # -- drivers --------------------------------------------------------------------------
     def run(self) -> StudySummary:
@@ -508,6 +597,7 @@ class Study:
         if self.record.stop_reason:
             return self.summary()
         self.record.config_json = self.config.model_dump_json()
+        self.record.provenance = provenance.updated(self.record.provenance, self.record.config_json)
         if self.strategy.offline:
             decision = self._run_offline()
         elif self.config.infill.mode == "async":
@@ -546,7 +636,7 @@ class Study:
             decision = self._decide()
             points = np.empty((0, 6)) if decision.stop else self._select(it)
             if not decision.stop and len(points) == 0:
-                decision = StopDecision("exhausted", "no new infill point off the known ones")
+                decision = StopDecision("exhausted", "every candidate repeats a known point")
             if decision.stop:
                 self._append_iteration(it)
                 return decision
@@ -578,7 +668,7 @@ class Study:
             points = self._select_batch(it, k) if k else np.empty((0, 6))
             if len(points) == 0 and not self.record.pending:
                 self._append_iteration(it)
-                return StopDecision("exhausted", "no new infill point off the known ones")
+                return StopDecision("exhausted", "every candidate repeats a known point")
             self._dispatch_infill(it, points)
             self._wait_for_any()
 
@@ -590,7 +680,12 @@ class Study:
         self._send(it.selected_job_ids)
 
     def _select_batch(self, it: IterationRecord, k: int) -> NDArray[np.float64]:
-        return np.asarray(self.strategy.select_batch(self._infill_context(it), k)).reshape(-1, 6)
+        t, z_k, variance = self._candidates(it)
+        context = self._infill_context(it, z_k, variance)
+        chosen = np.asarray(self.strategy.select_batch(context, k)).reshape(-1, 6)
+        if len(chosen) == 0 and k > 0:
+            chosen = self._farthest(context)
+        return self._on_trajectory(it, t, z_k, chosen)
 
     def _wait_for_idle_slot(self) -> int:
         """Block until the evaluator has an idle slot (its count) or a stop is requested (0)."""

@@ -30,6 +30,14 @@ dedicated path computing all four means with a dozen numpy calls
 (:meth:`GPBank.pitching_moment`). :meth:`GPBank.conditioned_variance` gives the
 variance after adding points whose outputs are not known yet (the pool-filling
 infill of DESIGN.md), by a block Cholesky update.
+
+Between hyperparameter re-optimisations (the update policies of
+:mod:`altraj.orchestrator.core.updating`), :meth:`GPBank.update` conditions on new
+points at fixed hyperparameters by growing each factor (O(n^2 k) for k points) and
+:meth:`GPBank.projected_gradient` gives the likelihood gradient at the current
+hyperparameters from the existing factors; :meth:`GPBank.state_dict` is what a
+resumed study needs to rebuild the bank exactly. Every batch method runs with BLAS
+held to :data:`BLAS_THREADS`.
 """
 
 from __future__ import annotations

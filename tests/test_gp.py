@@ -411,6 +411,17 @@ def test_update_matches_full_factorisation_and_sklearn(kernel: str, k: int) -> N
         np.testing.assert_allclose(var[:, j], sk_var, rtol=1e-6, atol=1e-12, err_msg=Y_NAMES[j])
 
 
+def test_update_without_new_points_keeps_the_posterior() -> None:
+    z, y = training_set(30, seed=12)
+    bank = GPBank(DOMAIN)
+    bank.condition(z, y, fixed_theta(12))
+    before = bank.predict_mean(z[:5]), bank.predict_variance(z[:5])
+    bank.update(z, y)  # e.g. a decision after a failed job: no new successful row
+    np.testing.assert_allclose(bank.predict_mean(z[:5]), before[0], rtol=1e-12)
+    np.testing.assert_allclose(bank.predict_variance(z[:5]), before[1], rtol=1e-9, atol=1e-15)
+    assert bank.state_dict()["factor_sizes"] == [30]
+
+
 def test_update_that_is_not_an_extension_conditions_from_scratch() -> None:
     z, y = training_set(40, seed=5)
     bank = GPBank(DOMAIN)

@@ -599,7 +599,8 @@ class GPBank:
         except np.linalg.LinAlgError:
             return self._install(data, post.theta, [0] * N_Y, False)
         summaries = self._publish(data, post.theta, factors, [0] * N_Y, False)
-        self._factor_sizes.append(data.z.shape[0])
+        if new.shape[0]:
+            self._factor_sizes.append(data.z.shape[0])
         return summaries
 
     def state_dict(self) -> dict[str, Any]:

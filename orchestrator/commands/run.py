@@ -14,6 +14,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 from altraj.common.errors import UserError
@@ -36,6 +37,7 @@ from altraj.orchestrator.commands.study import (
     summary_dict,
     writable_store,
 )
+from altraj.worker.adapters.spec import add_adapter_arguments, spec_from_args
 
 if TYPE_CHECKING:  # the loop imports scipy (~0.5 s): not for --help or a bad argument
     from altraj.orchestrator.study import Study
@@ -46,6 +48,7 @@ WORKER_STOP_S = 30.0  # how long workers get to finish their job after SIGTERM
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_argument(parser)
     add_study_overrides(parser)
+    add_adapter_arguments(parser)
     parser.add_argument("--workers", type=int, default=2, metavar="N", help="worker processes")
     parser.add_argument(
         "--cost",
@@ -105,11 +108,17 @@ def listen_endpoint(option: str | None) -> tuple[str, str]:
     return option, f"tcp/{'[' + local + ']' if ':' in local else local}:{port}"
 
 
-def start_workers(n: int, endpoint: str, study: str, cost: float) -> list[subprocess.Popen]:
-    """N worker processes (started before this process opens any Zenoh session)."""
+def start_workers(
+    n: int, endpoint: str, study: str, cost: float, adapter_args: Sequence[str] = ()
+) -> list[subprocess.Popen]:
+    """N worker processes (started before this process opens any Zenoh session): the
+    representative model (``cost``: its artificial cost per call [s]), or the adapter of
+    ``adapter_args`` (``--adapter NAME [--adapter-config FILE]``)."""
     cmd = altraj_command(
-        "worker", "--connect", endpoint, "--study", study, "--cost", repr(cost), "--quiet"
+        "worker", "--connect", endpoint, "--study", study, "--quiet", *adapter_args
     )
+    if not adapter_args:
+        cmd += ["--cost", repr(cost)]
     return spawn([[*cmd, "--id", f"{study}-w{i}"] for i in range(n)])
 
 
@@ -140,9 +149,12 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--cost must be >= 0 seconds, got {args.cost}")
     configure_logging(args)
     config = apply_overrides(config_from_args(args), args)
+    builtin = args.adapter == "representative"
+    spec = spec_from_args(args, **({"cost_s": args.cost} if builtin else {}))
+    spec.build().close()  # a bad adapter option is one line here, not N worker tracebacks
     listen, endpoint = listen_endpoint(args.listen)
     out = fresh_default("altraj-run") if args.out is None else writable_store(args.out, args.force)
-    reference = announced_reference(config, cache_dir(str(out)), args.quiet)
+    reference = announced_reference(config, cache_dir(str(out)), args.quiet) if builtin else None
     store = open_store(out, config, args.study, resume=False)
     if not args.quiet:
         print(
@@ -151,7 +163,10 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     os.environ.setdefault("ZENOH_LOG", "error")
-    workers = start_workers(args.workers, endpoint, args.study, args.cost)
+    adapter_args = [] if builtin else ["--adapter", spec.name]
+    if args.adapter_config is not None and not builtin:
+        adapter_args += ["--adapter-config", str(args.adapter_config.resolve())]
+    workers = start_workers(args.workers, endpoint, args.study, args.cost, adapter_args)
     try:
         summary = serve_study(
             config,
@@ -162,6 +177,7 @@ def run(args: argparse.Namespace) -> int:
             dispatcher_config=DispatcherConfig(max_attempts=config.failures.max_attempts),
             on_progress=None if args.quiet else progress_printer,
             on_ready=lambda study: watch_workers(workers, study),
+            adapter=spec.identity,
         )
     finally:
         stop_workers(workers)

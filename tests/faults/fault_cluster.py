@@ -10,6 +10,7 @@ logged. :func:`assert_invariants` is the check every fault test ends with.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from collections.abc import Mapping, Sequence
@@ -34,6 +35,9 @@ from altraj.orchestrator.journal import read_journal
 
 HERE = Path(__file__).resolve().parent
 STUDY_TIMEOUT_S = 90.0  # a short study on 2 cores ends well within this
+# ALTRAJ_FAULTS=full: the fault tests inject the issue's full counts (3 router flaps,
+# 2 mid-job orchestrator kills...); by default (CI) a short variant of each
+FULL = os.environ.get("ALTRAJ_FAULTS") == "full"
 
 
 def assert_invariants(
@@ -124,14 +128,19 @@ class FaultCluster(Cluster):
         wait_for(answered, timeout, f"an answer on {key}")
         return found[0]
 
+    def worker_command_for(
+        self, worker_id: str, cost_s: float = 0.1, connect: str | None = None
+    ) -> list[str]:
+        """The ``altraj worker`` command line (audited representative model) of this study."""
+        return worker_command(
+            self.study, connect or self.endpoint, worker_id, self.adapter_config, cost_s
+        )
+
     def start_model_worker(
         self, worker_id: str, cost_s: float = 0.1, connect: str | None = None
     ) -> subprocess.Popen[bytes]:
         """Start ``altraj worker`` (audited representative model) for this study."""
-        cmd = worker_command(
-            self.study, connect or self.endpoint, worker_id, self.adapter_config, cost_s
-        )
-        proc = self._spawn(cmd, worker_id)
+        proc = self._spawn(self.worker_command_for(worker_id, cost_s, connect), worker_id)
         self.workers[worker_id] = proc
         return proc
 

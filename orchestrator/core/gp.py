@@ -30,6 +30,14 @@ dedicated path computing all four means with a dozen numpy calls
 (:meth:`GPBank.pitching_moment`). :meth:`GPBank.conditioned_variance` gives the
 variance after adding points whose outputs are not known yet (the pool-filling
 infill of DESIGN.md), by a block Cholesky update.
+
+Between hyperparameter re-optimisations (the update policies of
+:mod:`altraj.orchestrator.core.updating`), :meth:`GPBank.update` conditions on new
+points at fixed hyperparameters by growing each factor (O(n^2 k) for k points) and
+:meth:`GPBank.projected_gradient` gives the likelihood gradient at the current
+hyperparameters from the existing factors; :meth:`GPBank.state_dict` is what a
+resumed study needs to rebuild the bank exactly. Every batch method runs with BLAS
+held to :data:`BLAS_THREADS`.
 """
 
 from __future__ import annotations
@@ -591,7 +599,8 @@ class GPBank:
         except np.linalg.LinAlgError:
             return self._install(data, post.theta, [0] * N_Y, False)
         summaries = self._publish(data, post.theta, factors, [0] * N_Y, False)
-        self._factor_sizes.append(data.z.shape[0])
+        if new.shape[0]:
+            self._factor_sizes.append(data.z.shape[0])
         return summaries
 
     def state_dict(self) -> dict[str, Any]:

@@ -32,26 +32,46 @@ from altraj.worker.service import build_adapter
 FAKE_SOLVER = Path(__file__).parent / "fake_solvers" / "solver.py"
 
 
+class _Named:
+    """The least an adapter is: an object with evaluate(z, job_id=, attempt=)."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def evaluate(self, z, *, job_id, attempt):
+        return np.zeros(4)
+
+
 def test_a_factory_gets_only_the_context_it_declares():
     seen = {}
 
     def plain(options):
         seen["plain"] = options
-        return "a"
+        return _Named("a")
 
     def wants_base(options, *, base_dir):
         seen["base"] = base_dir
-        return "b"
+        return _Named("b")
 
     def wants_all(options, **context):
         seen["all"] = context
-        return "c"
+        return _Named("c")
 
     context = {"base_dir": Path("/x"), "cores": 4, "worker_id": "w"}
-    assert call_factory("p", plain, {"scale": 2.0}, context) == "a"
+    assert call_factory("p", plain, {"scale": 2.0}, context).name == "a"
     assert seen["plain"] == {"scale": 2.0}
-    assert call_factory("p", wants_base, {}, context) == "b" and seen["base"] == Path("/x")
-    assert call_factory("p", wants_all, {}, context) == "c" and seen["all"] == context
+    assert call_factory("p", wants_base, {}, context).name == "b" and seen["base"] == Path("/x")
+    assert call_factory("p", wants_all, {}, context).name == "c" and seen["all"] == context
+
+
+def test_a_callable_that_is_no_factory_is_one_line():
+    """os:getcwd takes no options; a factory returning no adapter is named as such."""
+    import os
+
+    for factory in (os.getcwd, lambda options: "not an adapter"):
+        with pytest.raises(AdapterConfigError) as err:
+            call_factory("x", factory, {}, {"base_dir": Path(".")})
+        assert "is not an adapter factory" in str(err.value) and "\n" not in str(err.value)
 
 
 def test_the_test_plugin_gets_its_option_and_a_bad_one_is_one_line(installed_plugin):  # noqa: F811

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from altraj.common.messages import Ack, JobRequest, Result, decode, decode_job_reply
+from altraj.common.messages import Ack, Job, JobRequest, Result, decode, decode_job_reply
 from altraj.worker.adapters.base import AdapterFailure, FailureClass, checked_output
 
 ANY_FLOATS = st.floats(allow_nan=True, allow_infinity=True, width=64)
@@ -44,11 +45,30 @@ def test_dispatcher_rejects_non_finite_y_of_a_leased_job(target: Target, bad: st
     """A worker that bypasses checked_output: its result is rejected, the job stays open."""
     target.dispatcher.submit(f"nf-{bad}", [1.0] * 6)
     worker = f"nf-worker-{abs(hash(bad))}"
-    job = None
-    while job is None or job.job_id != f"nf-{bad}":  # earlier jobs of the module may be queued
+    # only a registered worker (its liveliness token seen) gets a lease (docs/protocol.md)
+    token = target.client.liveliness().declare_token(KEYS.worker(worker))
+    try:
+        job = _lease(target, worker, f"nf-{bad}")
+        _reject_then_accept(target, job, worker, bad)
+    finally:
+        token.undeclare()
+
+
+def _lease(target: Target, worker: str, job_id: str) -> Job:
+    """Pull as ``worker`` until it holds ``job_id`` (earlier jobs of the module may be
+    queued; the first pulls may come before the dispatcher has seen the token)."""
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
         ok, _ = ask(target, KEYS.jobs, JobRequest(worker_id=worker).encode())
-        job = decode_job_reply(ok[0])
-        assert hasattr(job, "job_id"), "the job was not handed out"
+        job = decode_job_reply(ok[0]) if ok else None
+        if isinstance(job, Job) and job.job_id == job_id:
+            return job
+        if not isinstance(job, Job):
+            time.sleep(0.05)
+    raise AssertionError(f"{job_id} was not handed out to the registered worker {worker}")
+
+
+def _reject_then_accept(target: Target, job: Job, worker: str, bad: str) -> None:
     result = Result(
         job_id=job.job_id, lease_id=job.lease_id, worker_id=worker, attempt=job.attempt,
         z=job.z, y=(1.0, 2.0, 3.0, 4.0), wall_s=0.0,

@@ -83,22 +83,35 @@ def call_factory(
 ) -> Adapter:
     """``factory(options, **declared context)``; a bad option (the factory's
     ``TypeError`` or ``ValueError``) becomes one :class:`AdapterConfigError` line."""
+    not_a_factory = f"adapter {name!r} is not an adapter factory (factory(options) -> adapter)"
     try:
-        params = inspect.signature(factory).parameters.values()
-    except (TypeError, ValueError):  # a builtin or C callable: no context
-        params = []
+        signature: inspect.Signature | None = inspect.signature(factory)
+    except (TypeError, ValueError):  # a builtin or C callable without a signature
+        signature = None
+    params = [] if signature is None else list(signature.parameters.values())
     if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
         wanted = dict(context)
     else:
         names = {p.name for p in params if p.kind is not inspect.Parameter.POSITIONAL_ONLY}
         wanted = {k: v for k, v in context.items() if k in names}
+    if signature is not None:
+        try:  # e.g. os:getcwd takes no options: not a factory, not a bad option
+            signature.bind(dict(options), **wanted)
+        except TypeError:
+            raise AdapterConfigError(not_a_factory) from None
     try:
-        return factory(dict(options), **wanted)
+        adapter = factory(dict(options), **wanted)
     except AdapterConfigError:
         raise
     except (TypeError, ValueError) as exc:
         text = " ".join(str(exc).split())  # one line
         raise AdapterConfigError(f"adapter {name!r}: bad option: {text}") from None
+    if not callable(getattr(adapter, "evaluate", None)):
+        raise AdapterConfigError(
+            f"{not_a_factory}: it returned a {type(adapter).__name__}, not an object with "
+            "evaluate(z, job_id=, attempt=)"
+        )
+    return adapter
 
 
 def load_adapter(name: str, options: Mapping[str, Any] | None = None, **context: Any) -> Adapter:

@@ -201,6 +201,9 @@ class Dispatcher:
         self._declared: list[Any] = []
         self._publisher: zenoh.Publisher | None = None
         self._listened = False  # a subscriber matches the progress key
+        # a put on another thread while close() undeclares the publisher is a Zenoh
+        # borrow error ("Already borrowed"): the two are serialised by this lock
+        self._publish_lock = threading.Lock()
         self._thread: threading.Thread | None = None
         self._closed = False
 
@@ -231,9 +234,10 @@ class Dispatcher:
 
     def close(self) -> None:
         """Undeclare everything, answer held pulls and stop the thread (idempotent)."""
-        if self._closed:
-            return
-        self._closed = True
+        with self._publish_lock:
+            if self._closed:
+                return
+            self._closed = True
         for entity in reversed(self._declared):
             entity.undeclare()
         self._declared.clear()
@@ -322,7 +326,9 @@ class Dispatcher:
         data = dict(event)
         name = str(data.pop("event", "progress"))
         message = Progress(study=self.keys.study, seq=seq, time=time.time(), event=name, data=data)
-        publisher.put(message.encode())
+        with self._publish_lock:  # never while close() undeclares the publisher
+            if not self._closed:
+                publisher.put(message.encode())
 
     # -- the dispatcher thread -----------------------------------------------------
 

@@ -60,18 +60,20 @@ def test_orchestrator_announces_and_workers_exit_when_the_study_finishes(tmp_pat
         tmp_path / "w.err",
         procs,
     )
+    wait_for(lambda: b"connected to" in (tmp_path / "w.err").read_bytes(), 60, "the connect line")
     stayer = _spawn(
         ["worker", "--connect", endpoint, "--study", "lines", "--id", "w-stay", "--stay"],
         tmp_path / "stay.err",
         procs,
     )
+    wait_for(lambda: b"connected to" in (tmp_path / "stay.err").read_bytes(), 60, "its line")
     assert orch.wait(120) == 0
     assert worker.wait(30) == 0  # exits by itself once the study has finished
     log = (tmp_path / "w.err").read_text().splitlines()
     assert log[0].startswith(f"altraj worker w-exit: connected to {endpoint}, study 'lines'")
     assert "finished (budget)" in log[-1]
     jobs = [line for line in log if " INFO job " in line]
-    assert len(jobs) >= 1 and "connected to" in (tmp_path / "stay.err").read_text()
+    assert len(jobs) >= 1
     time.sleep(2.0)
     assert stayer.poll() is None  # --stay: still serving after the study finished
 

@@ -186,7 +186,19 @@ class SurrogateConfig(_Section):
     length_scale_bounds: tuple[float, float] = (1e-2, 1e2)
     warm_start: bool = True
     update_policy: str = Field(
-        "refit", description="how the bank follows the DoE (orchestrator/core/updating.py)"
+        "refit",
+        description="how the bank follows the DoE (orchestrator/core/updating.py): refit "
+        "(the paper: re-optimise at every decision), every_k or gradient (grow the Cholesky "
+        "factors in O(n^2 k) and re-optimise on every k-th update, or when the likelihood "
+        "gradient says the hyperparameters moved)",
+    )
+    reoptimise_every: int = Field(
+        5, ge=1, description="every_k: re-optimise on every k-th update; gradient: at the latest"
+    )
+    gradient_tolerance: float = Field(
+        0.02,
+        gt=0,
+        description="gradient: re-optimise when max |dLML/dtheta| / n exceeds this [nats/point]",
     )
 
     @field_validator("update_policy")
@@ -210,6 +222,13 @@ class InfillConfig(_Section):
     seed: int = 0
     candidate_step_s: float = Field(
         0.5, gt=0, description="spacing [s] of the infill candidates along the trajectory"
+    )
+    points_per_iteration: int = Field(
+        0,
+        ge=0,
+        description="sync: 0 picks the paper's 1-4 points (each output's variance peak) per "
+        "iteration; k > 0 picks k, greedily on the variance conditioned on the points already "
+        "chosen (set it to the worker count to keep every worker busy)",
     )
 
     @field_validator("strategy")

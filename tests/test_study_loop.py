@@ -145,8 +145,9 @@ def test_async_mode_keeps_the_pool_full(reference):
 
 def test_an_untrimmable_surrogate_still_gives_infill_points():
     """A DoE so poor that the GP mean of Cm has no trim at t = 0: the loop goes on,
-    picks the initial flight condition, and recovers."""
-    cfg = config(infill={"initial_points": 4}, stop={"budget": 14})
+    picks the initial flight condition, and recovers. (Which 4-point DoE is that poor
+    depends on the model; seed 7 is one for the current engine, checked below.)"""
+    cfg = config(infill={"initial_points": 4, "seed": 7}, stop={"budget": 14})
     study = Study(cfg, LocalEvaluator(evaluate_point))
     summary = study.run()
     assert summary.exact_calls == 14
@@ -226,3 +227,54 @@ def test_reading_jobs_in_flight_while_another_thread_records_results(tmp_path):
         assert all(len(z) == N_Z for z, _ in study._pending_items().values())
     thread.join()
     store.close()
+
+
+@pytest.mark.parametrize("policy", ["refit", "every_k", "gradient"])
+def test_a_resumed_study_makes_the_same_design_as_one_never_stopped(tmp_path, policy):
+    """Budget B then resumed to 60 vs straight to 60 (sync): the same rows in the same
+    order. B is an iteration boundary of the straight run (a budget that cuts an
+    iteration's points short evaluates fewer points, so the designs must differ there)."""
+
+    def cfg(budget):
+        return config(
+            stop={"rule": "budget", "budget": budget}, surrogate={"update_policy": policy}
+        )
+
+    straight = Study(cfg(60), LocalEvaluator(evaluate_point))
+    straight.run()
+    boundaries = [it.n_calls for it in straight.record.iterations]
+    stop_at = min(boundaries, key=lambda n: abs(n - 30))
+    assert 20 < stop_at < 60
+
+    path = tmp_path / "s.h5"
+    store = StudyStore.create(path, new_record(cfg(stop_at)))
+    assert Study(cfg(stop_at), LocalEvaluator(evaluate_point), store=store).run().exact_calls == (
+        stop_at
+    )
+    store.close()
+    resumed = StudyStore.resume(path)
+    Study(cfg(60), LocalEvaluator(evaluate_point), store=resumed).run()
+    resumed.close()
+    after = load_study(path)
+
+    assert [r.job_id for r in after.doe] == [r.job_id for r in straight.record.doe]
+    np.testing.assert_allclose(
+        [r.z for r in after.doe], [r.z for r in straight.record.doe], rtol=1e-9, atol=1e-12
+    )
+    assert len(after.iterations) == len(straight.record.iterations)
+
+
+def test_sync_multi_point_iterations_fill_the_requested_number_of_workers(reference):
+    """points_per_iteration = 6: the first iteration proposes 6 distinct new points (the
+    paper's rule gives at most 4) and the study still converges. Later batches may be
+    shorter: a batch stops when no candidate is left outside the duplicate radius (5 % of
+    the GP length scales, infill.py), which on this short, smooth ascent happens after
+    the first iteration (tests/test_infill.py covers that rule on its own)."""
+    cfg = config(infill={"points_per_iteration": 6}, stop={"budget": 60})
+    study = Study(cfg, LocalEvaluator(evaluate_point), reference=reference)
+    summary = study.run()
+    sizes = [len(it.selected_job_ids) for it in study.record.iterations[:-1]]
+    assert sizes and sizes[0] == 6 and all(0 < n <= 6 for n in sizes)
+    z = np.array([r.z for r in study.record.doe])
+    assert len(np.unique(z.round(12), axis=0)) == len(z)
+    assert summary.error_vs_reference["alt_mean_pct"] < 1.0

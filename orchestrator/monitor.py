@@ -119,7 +119,7 @@ class View:
             return text
         for label, target in (("predicted stop", predicted), ("budget", budget)):
             if isinstance(target, int):
-                eta = f"{_fmt(max(0, target - calls) / rate)} min" if rate > 0 else "-"
+                eta = _duration(60.0 * max(0, target - calls) / rate) if rate > 0 else "-"
                 text += f"   ETA {label} ({target} calls) {eta}"
         return text
 
@@ -131,6 +131,15 @@ def _fmt(value: Any, digits: int = 2) -> str:
     if value != 0 and not 1e-3 <= abs(value) < 1e4:
         return f"{value:.{digits - 1}e}"
     return f"{value:#.{digits}g}".rstrip(".")
+
+
+def _duration(seconds: float) -> str:
+    """``42 s``, ``3.5 min``, ``2.1 h``: two significant digits in a readable unit."""
+    if seconds < 60:
+        return f"{_fmt(seconds)} s"
+    if seconds < 3600:
+        return f"{_fmt(seconds / 60)} min"
+    return f"{_fmt(seconds / 3600)} h"
 
 
 def format_std(max_std: Any) -> str:

@@ -55,7 +55,7 @@ def test_view_labels_the_std_and_gives_both_etas():
     assert all(len(line) <= WIDTH for line in lines)
     assert "CD 5.5e-05  CL 2.5e-05  Cm 6.6e-06  mdot 0.088 kg/s" in text
     assert "change 1.8e-04 (tolerance 1e-04, 0 of 5 below)" in text
-    assert "ETA predicted stop (52 calls) 1.0 min" in text
+    assert "ETA predicted stop (52 calls) 1.0 min" in text  # 10 calls at 10 calls/min
     assert "ETA budget (250 calls) 21 min" in text
     assert "exact calls 42 of 250" in text
 

@@ -176,15 +176,15 @@ class Worker:
         """Serve jobs until stopped (or, with drain, until no job is given); returns 0.
         Raises :class:`~altraj.common.vehicle.VehicleMismatch` (one line) if the adapter
         models another vehicle than the study's."""
-        self._say(
-            f"altraj worker {self.worker_id}: connected to "
-            f"{', '.join(self.options.transport.connect) or 'the Zenoh network'}, "
-            f"study {self.keys.study!r}, adapter {self.capabilities['adapter']}"
-        )
         if not self._bind_vehicle():
             return 0
         token = self.session.liveliness().declare_token(self.keys.worker(self.worker_id))
         finished = self._watch_for_the_end()
+        self._say(  # once bound to the study: a refused vehicle stays a one-line error
+            f"altraj worker {self.worker_id}: connected to "
+            f"{', '.join(self.options.transport.connect) or 'the Zenoh network'}, "
+            f"study {self.keys.study!r}, adapter {self.capabilities['adapter']}"
+        )
         backoff = BACKOFF_MIN_S
         job: Job | None = None
         try:

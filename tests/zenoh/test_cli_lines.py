@@ -56,13 +56,35 @@ def test_orchestrator_announces_and_workers_exit_when_the_study_finishes(tmp_pat
         f"altraj orchestrator: study 'lines' listening on {endpoint}, store {tmp_path / 's.h5'}"
     )
     worker = _spawn(
-        ["worker", "--connect", endpoint, "--study", "lines", "--id", "w-exit", "-v"],
+        [
+            "worker",
+            "--connect",
+            endpoint,
+            "--study",
+            "lines",
+            "--id",
+            "w-exit",
+            "-v",
+            "--cost",
+            "0.2",
+        ],
         tmp_path / "w.err",
         procs,
     )
     wait_for(lambda: b"connected to" in (tmp_path / "w.err").read_bytes(), 60, "the connect line")
     stayer = _spawn(
-        ["worker", "--connect", endpoint, "--study", "lines", "--id", "w-stay", "--stay"],
+        [
+            "worker",
+            "--connect",
+            endpoint,
+            "--study",
+            "lines",
+            "--id",
+            "w-stay",
+            "--stay",
+            "--cost",
+            "0.2",
+        ],
         tmp_path / "stay.err",
         procs,
     )

@@ -82,10 +82,32 @@ class Curve:
     band: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
 
 
+LINE_POINTS = 600  # samples of a curve drawn from its dense output
+
+
+def series(traj: TrajectoryArrays, col: int, t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Column ``col`` of z (h [m], Mach, alpha [deg], ...) of a stored trajectory at
+    times ``t`` within its span. Altitude and Mach come from the RK45 dense output (the
+    continuous states the accuracy metric uses: h = r - R_E, M = v / a(h)); the other
+    columns (alpha follows the piecewise-linear pitch table, the trim the rest) are
+    straight lines between the accepted steps."""
+    if col in (IDX_H, IDX_MACH):
+        from altraj.orchestrator.core.metrics import flight_values
+        from altraj.orchestrator.reference import dense_of
+
+        return flight_values(dense_of(traj)(t))[:, 0 if col == IDX_H else 1]
+    return np.interp(t, traj.t, traj.z[:, col])
+
+
+def _line_times(traj: TrajectoryArrays) -> NDArray[np.float64]:
+    return np.linspace(float(traj.t[0]), float(traj.t[-1]), LINE_POINTS)
+
+
 def _draw_curve(ax: Axes, curve: Curve, var: ZVar) -> None:
     col, _, scale = var
     traj = curve.trajectory
-    ax.plot(traj.t, traj.z[:, col] * scale, color=curve.color, ls="--", lw=1.5, label=curve.label)
+    t = _line_times(traj)
+    ax.plot(t, series(traj, col, t) * scale, color=curve.color, ls="--", lw=1.5, label=curve.label)
     if curve.band is not None and col < curve.band[0].shape[1]:
         lo, hi = curve.band
         ax.fill_between(
@@ -96,18 +118,22 @@ def _draw_curve(ax: Axes, curve: Curve, var: ZVar) -> None:
 def residual(
     traj: TrajectoryArrays, reference: TrajectoryArrays, col: int
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """(t, surrogate - reference) of column ``col`` of z at the reference's step times
-    within the surrogate's time span; the surrogate is interpolated between its steps
-    by a cubic spline (linear with fewer than 4 steps)."""
-    from scipy.interpolate import CubicSpline
+    """(t, surrogate - reference) of column ``col`` of z on a fine grid over the span
+    both trajectories cover, each evaluated by :func:`series`. For alpha =
+    theta_cmd(t) - gamma (core/dynamics.py) both share the pitch command, so the
+    residual is minus that of gamma, from the dense outputs."""
+    from altraj.orchestrator.core.dynamics import IDX_GAMMA
+    from altraj.orchestrator.reference import dense_of
 
-    inside = (reference.t >= traj.t[0]) & (reference.t <= traj.t[-1])
-    t = reference.t[inside]
-    if len(traj.t) >= 4 and np.all(np.diff(traj.t) > 0):
-        values = CubicSpline(traj.t, traj.z[:, col])(t)
-    else:
-        values = np.interp(t, traj.t, traj.z[:, col])
-    return t, values - reference.z[inside, col]
+    t0 = max(float(traj.t[0]), float(reference.t[0]))
+    t1 = min(float(traj.t[-1]), float(reference.t[-1]))
+    if not t1 > t0:
+        return np.empty(0), np.empty(0)
+    t = np.linspace(t0, t1, LINE_POINTS)
+    if col == IDX_ALPHA:
+        gamma = dense_of(traj)(t)[:, IDX_GAMMA] - dense_of(reference)(t)[:, IDX_GAMMA]
+        return t, -np.degrees(gamma)
+    return t, series(traj, col, t) - series(reference, col, t)
 
 
 def time_history_figure(
@@ -129,7 +155,8 @@ def time_history_figure(
     for ax, var in zip(axes[0], TIME_PANELS, strict=True):
         if reference is not None:
             col, _, scale = var
-            ax.plot(reference.t, reference.z[:, col] * scale, label="reference", **REFERENCE_STYLE)
+            t = _line_times(reference)
+            ax.plot(t, series(reference, col, t) * scale, label="reference", **REFERENCE_STYLE)
         for curve in curves:
             _draw_curve(ax, curve, var)
         ax.set_ylabel(var[1])

@@ -153,22 +153,30 @@ def test_trajectory_figure_draws_reference_and_chosen_iterations(data: ReportDat
     assert all(ax.get_xlabel() == "time [s]" for ax in residuals)
     assert all(len(ax.lines) == 1 + len(chosen) for ax in fig.axes)
     assert not any(ax.collections for ax in fig.axes)  # no band stored
-    # the residual is the surrogate minus the reference, in metres, at the reference's times
+    # the residual is the surrogate minus the reference, in metres, both from their
+    # dense outputs on a fine grid over the common span
+    from altraj.orchestrator.core.metrics import flight_values
+    from altraj.orchestrator.reference import dense_of
+
     last = its[chosen[-1]].trajectory
     line = residuals[0].lines[-2]  # the last chosen iteration (the zero line is last)
-    from scipy.interpolate import CubicSpline
-
     t = line.get_xdata()
-    expected = CubicSpline(last.t, last.z[:, 0])(t) - np.interp(
-        t, data.reference.t, data.reference.z[:, 0]
+    assert len(t) > 10 * len(last.t)  # drawn from the dense output, not step to step
+    expected = (
+        flight_values(dense_of(last)(t))[:, 0] - flight_values(dense_of(data.reference)(t))[:, 0]
     )
     np.testing.assert_allclose(line.get_ydata(), expected, atol=1e-9)
     assert len({line.get_color() for line in top[0].lines}) == 1 + len(chosen)  # distinct colours
     assert _legend_texts(fig) == ["reference"] + [
         f"iteration {its[i].index} ({its[i].n_calls} calls)" for i in chosen
     ]
-    reference_altitude = fig.axes[0].lines[0].get_ydata()
-    np.testing.assert_allclose(reference_altitude, data.reference.z[:, 0] / 1e3)
+    # the reference's altitude line passes through its steps (dense output at the nodes)
+    ref_line = fig.axes[0].lines[0]
+    np.testing.assert_allclose(
+        np.interp(data.reference.t, ref_line.get_xdata(), ref_line.get_ydata()),
+        data.reference.z[:, 0] / 1e3,
+        rtol=1e-4,
+    )
     _close(fig)
 
 

@@ -6,7 +6,8 @@ Layout (documented in docs/store.md)::
                            provenance (JSON: versions, git commit, config hash)
     /doe                   one row per finished job (ok or failed), in finishing order
         z (n,6) y (n,4; NaN when failed) job_id iteration attempt worker wall_s
-        status ("ok"|"failed") failure_class message
+        status ("ok"|"failed") failure_class message log_tail
+        adapter (name version config-hash) diagnostics (JSON object per row)
     /iterations/NNNN       one group per iteration of the loop
         t (N,) states (N,5) z (N,6) std (N,4)  selected_z (k,6) selected_job_ids (k,)
         band_lo band_hi (N,3), when a trajectory band was computed (docs/band.md)
@@ -23,6 +24,9 @@ evaluation since. :func:`load_study` merges the two.
 
 from __future__ import annotations
 
+import atexit
+import fcntl
+import io
 import json
 import os
 import threading
@@ -30,7 +34,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import h5py
 import numpy as np
@@ -38,7 +42,7 @@ from numpy.typing import NDArray
 
 from altraj.common.domain import N_Y, N_Z
 from altraj.common.errors import UserError
-from altraj.orchestrator.journal import Journal, read_journal
+from altraj.orchestrator.journal import Journal, JournalError, read_journal
 
 STORE_FORMAT = "altraj-study-1"
 _STR = h5py.string_dtype()
@@ -62,6 +66,8 @@ class DoeRow:
     failure_class: str = ""
     message: str = ""
     log_tail: str = ""
+    adapter: str = ""  # "name version config-hash" of the adapter that computed it
+    diagnostics: dict[str, Any] = field(default_factory=dict)  # extra keys (JSON-able)
 
     @property
     def ok(self) -> bool:
@@ -80,6 +86,8 @@ class DoeRow:
             "failure_class": self.failure_class,
             "message": self.message,
             "log_tail": self.log_tail,
+            "adapter": self.adapter,
+            "diagnostics": self.diagnostics,
         }
 
     @classmethod
@@ -96,6 +104,8 @@ class DoeRow:
             failure_class=str(e.get("failure_class", "")),
             message=str(e.get("message", "")),
             log_tail=str(e.get("log_tail", "")),
+            adapter=str(e.get("adapter", "")),
+            diagnostics=dict(e.get("diagnostics") or {}),
         )
 
 
@@ -145,6 +155,8 @@ class StudyRecord:
     reference: TrajectoryArrays | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)  # orchestrator/provenance.py
+    # job id -> {lease token: worker id} of the pending jobs' leases (journal only)
+    leases: dict[str, dict[str, str]] = field(default_factory=dict)
 
     def ok_arrays(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(Z, Y) of the successful evaluations, the GP training set."""
@@ -212,6 +224,9 @@ def _write_doe(group: h5py.Group, rows: list[DoeRow]) -> None:
     group.create_dataset("failure_class", data=[r.failure_class for r in rows], dtype=_STR)
     group.create_dataset("message", data=[r.message for r in rows], dtype=_STR)
     group.create_dataset("log_tail", data=[r.log_tail for r in rows], dtype=_STR)
+    group.create_dataset("adapter", data=[r.adapter for r in rows], dtype=_STR)
+    diagnostics = [json.dumps(r.diagnostics, allow_nan=False) for r in rows]
+    group.create_dataset("diagnostics", data=diagnostics, dtype=_STR)
 
 
 def _read_doe(group: h5py.Group) -> list[DoeRow]:
@@ -221,6 +236,9 @@ def _read_doe(group: h5py.Group) -> list[DoeRow]:
     z, y = group["z"][()], group["y"][()]
     ids, workers, status = strings("job_id"), strings("worker"), strings("status")
     classes, messages, tails = strings("failure_class"), strings("message"), strings("log_tail")
+    n = len(ids)  # stores written before these columns existed have none
+    adapters = strings("adapter") if "adapter" in group else [""] * n
+    diagnostics = strings("diagnostics") if "diagnostics" in group else ["{}"] * n
     return [
         DoeRow(
             job_id=ids[i],
@@ -233,16 +251,43 @@ def _read_doe(group: h5py.Group) -> list[DoeRow]:
             failure_class=classes[i],
             message=messages[i],
             log_tail=tails[i],
+            adapter=adapters[i],
+            diagnostics=json.loads(diagnostics[i]),
         )
         for i in range(len(ids))
     ]
 
 
 def write_snapshot(path: str | Path, record: StudyRecord) -> None:
-    """Write the whole study to ``path`` atomically (temporary file, fsync, rename)."""
+    """Write the whole study to ``path`` atomically (temporary file, fsync, rename).
+
+    A failure (disk full, quota, permissions) removes the temporary file, leaves the
+    previous snapshot as it was and raises :class:`StoreError` in one line (the journal
+    still holds every result: nothing is lost)."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    with h5py.File(tmp, "w") as f:
+    try:
+        _write_snapshot_file(tmp, record)
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise StoreError(
+            f"cannot write the snapshot {path}: {exc.strerror or exc}; the previous "
+            "snapshot and the journal are intact (--resume recovers every result)"
+        ) from None
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def _write_snapshot_file(tmp: Path, record: StudyRecord) -> None:
+    """The snapshot's content into ``tmp``, fsync'd. HDF5 writes into memory first and
+    the bytes go to disk with plain writes: a full disk is then an ``OSError`` here,
+    not a failure inside the HDF5 library (which crashes the process on close)."""
+    buffer = io.BytesIO()
+    with h5py.File(buffer, "w") as f:
         f.attrs.update(
             {
                 "format": STORE_FORMAT,
@@ -277,14 +322,10 @@ def write_snapshot(path: str | Path, record: StudyRecord) -> None:
             stop.attrs.update({"reason": record.stop_reason, "message": record.stop_message})
         if record.reference is not None:
             write_trajectory(f.create_group("reference"), record.reference)
-    with open(tmp, "rb") as fh:
+    with open(tmp, "wb") as fh:
+        fh.write(buffer.getbuffer())
+        fh.flush()
         os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
 
 
 def read_snapshot(path: str | Path) -> StudyRecord:
@@ -342,17 +383,96 @@ def load_study(path: str | Path) -> StudyRecord:
     record = read_snapshot(path)
     done = record.finished_ids
     submitted: dict[str, tuple[NDArray[np.float64], int]] = {}
-    for event in read_journal(journal_path(path)):
-        if event["event"] == "submitted":
-            submitted[str(event["job_id"])] = (
-                np.asarray(event["z"], float),
-                int(event["iteration"]),
-            )
-        elif event["event"] == "finished" and event["job_id"] not in done:
-            record.doe.append(DoeRow.from_event(event))
-            done.add(str(event["job_id"]))
+    leases: dict[str, dict[str, str]] = {}
+    journal = journal_path(path)
+    for number, event in enumerate(read_journal(journal, strict=True), start=1):
+        try:
+            kind = event["event"]
+            if kind not in ("submitted", "leased", "finished"):
+                continue  # an event kind of a later version: not ours to judge
+            job_id = str(event["job_id"])
+            if kind == "submitted":
+                z = np.asarray(event["z"], float).reshape(N_Z)
+                submitted[job_id] = (z, int(event["iteration"]))
+            elif kind == "leased":
+                leases.setdefault(job_id, {})[str(event["lease_id"])] = str(event["worker_id"])
+            elif kind == "finished" and job_id not in done:
+                row = DoeRow.from_event(event)
+                row.z = row.z.reshape(N_Z)
+                if row.y is not None:
+                    row.y = row.y.reshape(N_Y)
+                record.doe.append(row)
+                done.add(job_id)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise JournalError(
+                f"{journal} line {number} is damaged ({type(exc).__name__}: {exc}): it may "
+                "hold an acknowledged result; repair or delete that line, then resume again "
+                "(nothing was changed)"
+            ) from None
     record.pending = {k: v for k, v in submitted.items() if k not in done}
+    record.leases = {k: v for k, v in leases.items() if k in record.pending}
     return record
+
+
+def lock_path(path: str | Path) -> Path:
+    """The lock file next to a store (``<store>.lock``)."""
+    path = Path(path)
+    return path.with_name(path.name + ".lock")
+
+
+class StoreLock:
+    """An exclusive OS lock (``fcntl.flock``) on ``<store>.lock``: one process per store.
+
+    Taken without waiting: a store in use raises :class:`StoreError` at once. The
+    kernel releases it when the process dies (even by SIGKILL), so a crash never leaves
+    a store locked. :meth:`release` deletes the lock file while still holding the lock;
+    :meth:`acquire` re-checks that the file it locked is still the one on disk.
+    """
+
+    _held: ClassVar[dict[Path, int]] = {}  # lock files this process holds -> fd (flock is per fd)
+
+    def __init__(self, store: str | Path) -> None:
+        self.path = lock_path(store)
+        self._fd = -1
+
+    def acquire(self) -> StoreLock:
+        key = self.path.resolve()
+        if key in StoreLock._held:  # this process already holds it (an abandoned store
+            return self  # object, e.g. a simulated crash in a test): one process, no race
+        while True:
+            try:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as exc:
+                raise StoreError(f"cannot lock the store: {self.path}: {exc.strerror}") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+                os.close(fd)
+                raise StoreError(
+                    f"{self.path.with_suffix('')} is in use by another process (pid {holder}, "
+                    f"lock {self.path}): one orchestrator per store"
+                ) from None
+            try:
+                same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)  # released and deleted by its owner meanwhile: lock the new one
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._fd = fd
+        StoreLock._held[key] = fd
+        atexit.register(self.release)  # whatever ends the process short of a SIGKILL
+        return self
+
+    def release(self) -> None:
+        if self._fd >= 0:
+            StoreLock._held.pop(self.path.resolve(), None)
+            self.path.unlink(missing_ok=True)
+            os.close(self._fd)
+            self._fd = -1
 
 
 class StudyStore:
@@ -361,23 +481,50 @@ class StudyStore:
     Thread-safe: a dispatcher thread may record results while the loop flushes.
     """
 
-    def __init__(self, path: str | Path, record: StudyRecord) -> None:
+    def __init__(
+        self, path: str | Path, record: StudyRecord, os_lock: StoreLock | None = None
+    ) -> None:
         self.path = Path(path)
         self.record = record
+        self.os_lock = os_lock  # held until close(): no second process on this store
         self.journal = Journal(journal_path(self.path))
         self.lock = threading.RLock()  # also taken by readers on other threads
 
     @classmethod
     def create(cls, path: str | Path, record: StudyRecord) -> StudyStore:
+        """A new store (locked); a failure leaves no file behind and says why in one line."""
         path = Path(path)
-        journal_path(path).unlink(missing_ok=True)
-        store = cls(path, record)
-        store.flush()
+        if not path.parent.is_dir():
+            raise StoreError(f"cannot create the store {path}: no such directory {path.parent}")
+        os_lock = StoreLock(path).acquire()
+        try:
+            journal_path(path).unlink(missing_ok=True)
+            store = cls(path, record, os_lock)
+            store.flush()
+        except (OSError, StoreError) as exc:
+            journal_path(path).unlink(missing_ok=True)
+            os_lock.release()
+            reason = exc if isinstance(exc, StoreError) else exc.strerror
+            raise StoreError(f"cannot create the store {path}: {reason}") from None
         return store
 
     @classmethod
     def resume(cls, path: str | Path) -> StudyStore:
-        return cls(path, load_study(path))
+        """The store at ``path`` (locked), its journal merged."""
+        os_lock = StoreLock(path).acquire()
+        try:
+            return cls(path, load_study(path), os_lock)
+        except BaseException:
+            os_lock.release()
+            raise
+
+    def leased(self, job_id: str, lease_id: str, worker_id: str) -> None:
+        """Journal a lease (so that, after a restart, its result is still recognised)."""
+        with self.lock:
+            self.record.leases.setdefault(job_id, {})[lease_id] = worker_id
+            self.journal.append(
+                {"event": "leased", "job_id": job_id, "lease_id": lease_id, "worker_id": worker_id}
+            )
 
     def submitted(self, job_id: str, z: NDArray[np.float64], iteration: int) -> None:
         self.submitted_many([(job_id, z, iteration)])
@@ -416,6 +563,7 @@ class StudyStore:
             for row in new:
                 self.record.doe.append(row)
                 self.record.pending.pop(row.job_id, None)
+                self.record.leases.pop(row.job_id, None)
             return new
 
     def flush(self) -> None:
@@ -424,5 +572,9 @@ class StudyStore:
 
     def close(self) -> None:
         with self.lock:
-            self.flush()
-            self.journal.close()
+            try:
+                self.flush()
+            finally:
+                self.journal.close()
+                if self.os_lock is not None:
+                    self.os_lock.release()

@@ -210,7 +210,7 @@ class Worker:
             return 0
         token = self.session.liveliness().declare_token(self.keys.worker(self.worker_id))
         finished = self._watch_for_the_end()
-        self._say(
+        self._say(  # once bound to the study: a refused vehicle stays a one-line error
             f"altraj worker {self.worker_id}: connected to "
             f"{', '.join(self.options.transport.connect) or 'the Zenoh network'}, "
             f"study {self.keys.study!r}, adapter {self.capabilities['adapter']}"

@@ -58,9 +58,17 @@ def geopotential_altitude(z_m: float) -> float:
     return R0 * z_m / (R0 + z_m)
 
 
+class AltitudeOutOfRange(ValueError):
+    """An altitude outside the tabulated atmosphere [0, MAX_ALTITUDE_M] m (or NaN).
+
+    The trajectory integrator treats it like an untrimmable stage: a boundary inside
+    the step, which it shrinks (a wild surrogate can throw one Runge-Kutta stage far
+    outside the flight corridor while the accepted states stay inside it)."""
+
+
 def _check_range(z_min: float, z_max: float) -> None:
     if not (z_min >= 0.0 and z_max <= MAX_ALTITUDE_M):  # NaN fails too
-        raise ValueError(
+        raise AltitudeOutOfRange(
             f"altitude outside the tabulated atmosphere [0, {MAX_ALTITUDE_M:.0f}] m: "
             f"[{z_min}, {z_max}]"
         )

@@ -197,3 +197,21 @@ def test_convenience_arrays():
     np.testing.assert_array_equal(traj.far, FAR)
     assert traj.mass_kg[0] == CONFIG.vehicle.dry_mass_kg + CONFIG.initial_propellant_kg
     assert np.all(np.diff(traj.downrange_m) > 0) and np.all(traj.velocity_mps > 0)
+
+
+def test_a_stage_thrown_out_of_the_atmosphere_ends_the_trajectory_not_the_decision():
+    """A wild surrogate (CL x 1000 above the start altitude + 500 m) throws a Runge-Kutta
+    stage below 0 m: the trajectory ends at its last accepted step, leaving the domain
+    in altitude, instead of the atmosphere's error ending the decision."""
+    base = ascent()
+
+    def wild(z):
+        y = base.evaluate(z).copy()
+        y[z[:, 0] > CONFIG.initial.altitude_m + 500.0, 1] *= 1e3
+        return y
+
+    traj = integrate_trajectory(CONFIG, FunctionProvider(wild))
+    assert traj.status == "left_domain:h" and "left the atmosphere" in traj.message
+    assert 0.0 < traj.t[-1] < CONFIG.integrator.t_final_s
+    h = traj.altitude_m
+    assert np.all((h > CONFIG.domain.altitude_m[0]) & (h < CONFIG.domain.altitude_m[1]))

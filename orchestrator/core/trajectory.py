@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from altraj.common.atmosphere import AltitudeOutOfRange
 from altraj.common.atmosphere import atmosphere as standard_atmosphere
 from altraj.common.domain import IDX_ALPHA, IDX_DELTA, IDX_FAR, IDX_MACH, IDX_MPROP
 from altraj.orchestrator.config import StudyConfig
@@ -51,6 +52,15 @@ from altraj.orchestrator.core.trim import TrimError
 GUARDED = ((0, "h", " m"), (1, "mach", ""), (2, "alpha", " deg"))
 """(index in :meth:`TrimmedDynamics.flight_condition`, z name, unit as printed) of the
 variables whose domain bounds end a trajectory, in the order of ``dynamics.bounds``."""
+
+STAGE_FAILURES = (TrimError, AltitudeOutOfRange)
+"""Failures of one right-hand-side evaluation that end a trajectory instead of the
+decision. An untrimmable elevator is a boundary: the step is shrunk towards it (rk45
+``boundary``) and the trajectory ends there as ``no_trim``. A stage outside the
+atmosphere table (a wild surrogate throwing one Runge-Kutta stage far outside the
+corridor) is not bisected, since near such a discontinuity the step would shrink
+without end; the trajectory ends at its last accepted step as leaving the domain in
+altitude, and the infill along it corrects the surrogate there."""
 
 TRIM_BOUNDARY_TOL_S = 1e-3
 """How closely [s] the end of the trimmable region is located (1.8 m of flight at
@@ -152,7 +162,7 @@ def integrate_trajectory(
         atol=ic.atol,
         max_step=ic.max_step_s,
         guards=guards,
-        catch=(TrimError,),
+        catch=STAGE_FAILURES,
         breakpoints=(*config.control.pitch_times_s, *config.control.far_times_s),
         boundary=(TrimError,),
         boundary_tol=TRIM_BOUNDARY_TOL_S,
@@ -204,6 +214,10 @@ def _outcome(solution: Solution, outcomes: list[str], dynamics: TrimmedDynamics)
     t_end = float(solution.t[-1])
     if solution.status == "finished":
         return "final_time", f"reached the final time t = {t_end:.6g} s"
+    if isinstance(solution.error, AltitudeOutOfRange):
+        return "left_domain:h", (
+            f"a Runge-Kutta stage after t = {t_end:.6g} s left the atmosphere: {solution.error}"
+        )
     if solution.status == "boundary":
         return "no_trim", (
             f"cannot trim beyond t = {t_end:.6g} s (located to {TRIM_BOUNDARY_TOL_S:g} s): "

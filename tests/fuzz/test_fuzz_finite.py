@@ -44,11 +44,13 @@ def test_dispatcher_rejects_non_finite_y_of_a_leased_job(target: Target, bad: st
     """A worker that bypasses checked_output: its result is rejected, the job stays open."""
     target.dispatcher.submit(f"nf-{bad}", [1.0] * 6)
     worker = f"nf-worker-{abs(hash(bad))}"
+    token = target.client.liveliness().declare_token(KEYS.worker(worker))  # registered
     job = None
     while job is None or job.job_id != f"nf-{bad}":  # earlier jobs of the module may be queued
         ok, _ = ask(target, KEYS.jobs, JobRequest(worker_id=worker).encode())
         job = decode_job_reply(ok[0])
         assert hasattr(job, "job_id"), "the job was not handed out"
+    token.undeclare()  # results need no token: the lease is what is checked
     result = Result(
         job_id=job.job_id, lease_id=job.lease_id, worker_id=worker, attempt=job.attempt,
         z=job.z, y=(1.0, 2.0, 3.0, 4.0), wall_s=0.0,

@@ -78,6 +78,7 @@ from altraj.common.messages import (
     WorkerStatus,
     decode,
 )
+from altraj.common.session import undeclare
 from altraj.orchestrator.evaluator import EvaluationResult
 from altraj.worker.adapters.base import FailureClass
 
@@ -263,7 +264,7 @@ class Dispatcher:
             return
         self._closed = True
         for entity in reversed(self._declared):
-            entity.undeclare()
+            undeclare(entity)
         self._declared.clear()
         if self._thread is not None:
             self._events.put(("stop", None))
@@ -854,4 +855,6 @@ def _evaluation_result(result: Result, z: tuple[float, ...]) -> EvaluationResult
         failure_class=None if failure is None else failure.failure_class,
         message="" if failure is None else failure.message,
         log_tail="" if failure is None else failure.log_tail,
+        adapter=str(result.capabilities.get("adapter_id", "")),
+        diagnostics=dict(result.diagnostics),
     )

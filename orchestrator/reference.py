@@ -33,7 +33,7 @@ import numpy as np
 from altraj.common.domain import OutOfDomainError
 from altraj.common.errors import UserError
 from altraj.orchestrator.config import StudyConfig, parse_config
-from altraj.orchestrator.core.aero import CountingProvider
+from altraj.orchestrator.core.aero import AeroProvider, CountingProvider
 from altraj.orchestrator.core.metrics import ACCURACY_LEVELS_PCT, AccuracyMetric, accuracy_key
 from altraj.orchestrator.core.rk45 import DenseSolution
 from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
@@ -105,9 +105,12 @@ def with_tolerance(config: StudyConfig, factor: float) -> StudyConfig:
     return parse_config(data, "tolerance sweep")
 
 
-def direct_run(config: StudyConfig, cost_s: float = 0.0) -> DirectRun:
-    """Integrate the scenario at its own tolerances with the exact representative model."""
-    provider = CountingProvider(exact_model(config, cost_s))
+def direct_run(
+    config: StudyConfig, cost_s: float = 0.0, exact: AeroProvider | None = None
+) -> DirectRun:
+    """Integrate the scenario at its own tolerances with the exact model: the
+    representative one, or ``exact`` (an adapter: ``altraj reference --adapter``)."""
+    provider = CountingProvider(exact_model(config, cost_s) if exact is None else exact)
     start = time.perf_counter()
     try:
         traj = integrate_trajectory(config, provider)
@@ -130,10 +133,14 @@ def metric_of(reference: TrajectoryArrays, config: StudyConfig) -> AccuracyMetri
     return AccuracyMetric(dense_of(reference), config.accuracy.grid_step_s, floor)
 
 
-def compute_reference(config: StudyConfig, cost_s: float = 0.0) -> ReferenceRun:
-    """The tight-tolerance reference and the metric's floor (module docstring)."""
-    tight = direct_run(with_tolerance(config, config.integrator.reference_tolerance_factor), cost_s)
-    production = direct_run(config, cost_s)
+def compute_reference(
+    config: StudyConfig, cost_s: float = 0.0, exact: AeroProvider | None = None
+) -> ReferenceRun:
+    """The tight-tolerance reference and the metric's floor (module docstring), with the
+    representative model or ``exact``."""
+    tight_config = with_tolerance(config, config.integrator.reference_tolerance_factor)
+    tight = direct_run(tight_config, cost_s, exact)
+    production = direct_run(config, cost_s, exact)
     traj = tight.trajectory
     arrays = as_arrays(traj)
     floor = AccuracyMetric(traj.solution, config.accuracy.grid_step_s).errors(

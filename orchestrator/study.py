@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
+import logging
 import threading
 import time
 from collections.abc import Callable
@@ -45,6 +47,7 @@ from altraj.orchestrator.core.band import (
 )
 from altraj.orchestrator.core.doe import adapted_lhs
 from altraj.orchestrator.core.dynamics import TrimmedDynamics
+from altraj.orchestrator.core.failures import avoid_mask
 from altraj.orchestrator.core.forecast import predicted_stop_calls
 from altraj.orchestrator.core.gp import GPBank
 from altraj.orchestrator.core.infill import (
@@ -57,6 +60,12 @@ from altraj.orchestrator.core.metrics import (
     calls_to_accuracy,
     flight_values,
     headline_error_pct,
+)
+from altraj.orchestrator.core.plausibility import (
+    OutputBounds,
+    bounds_with_overrides,
+    default_bounds,
+    outlier_reason,
 )
 from altraj.orchestrator.core.stop_rules import LoopState, decide, make_stop_rule
 from altraj.orchestrator.core.stopping import StagnationMonitor, StopDecision
@@ -77,6 +86,34 @@ GRID_POINTS = 201  # common time grid of the stagnation rule
 TRIM_SWEEP = 5  # elevator settings offered for infill where the surrogate cannot trim
 
 ProgressSink = Callable[[dict[str, Any]], None]
+
+log = logging.getLogger("altraj.orchestrator.study")
+
+# failure_class of rows the plausibility gate took out of the DoE (docs/adapters.md)
+IMPLAUSIBLE, OUTLIER, REFUSED = "implausible", "outlier", "wrong_adapter"
+
+
+class Cancelled(BaseException):  # not an error: a stop request during a decision
+    """Raised inside a surrogate integration when a stop was requested."""
+
+
+class _CancellableProvider:
+    """The surrogate as the dynamics see it, checking for a stop request at every
+    evaluation (every RK45 stage and trim iteration), so that SIGTERM ends a long or
+    stuck integration within a fraction of a second."""
+
+    def __init__(self, inner: Any, stop: threading.Event) -> None:
+        self.inner, self.stop = inner, stop
+
+    def evaluate(self, z: NDArray[np.float64]) -> NDArray[np.float64]:
+        if self.stop.is_set():
+            raise Cancelled
+        return self.inner.evaluate(z)
+
+    def pitching_moment(self, z: NDArray[np.float64]) -> NDArray[np.float64]:
+        if self.stop.is_set():
+            raise Cancelled
+        return self.inner.pitching_moment(z)
 
 
 class _StopNow(Exception):
@@ -172,11 +209,18 @@ class Study:
         store: StudyStore | None = None,
         reference: TrajectoryArrays | None = None,
         on_progress: ProgressSink | None = None,
+        adapter: str = "",
     ) -> None:
         self.config = config
         self.evaluator = evaluator
         self.store = store
         self.record = store.record if store is not None else (record or new_record(config))
+        declared = self.record.extra.get("adapter", "")
+        if adapter and declared and adapter != declared:
+            raise UserError(f"the study declares adapter {declared!r}, not {adapter!r}")
+        self.adapter = adapter or declared  # the declared adapter's identity ("": any)
+        if self.adapter:
+            self.record.extra["adapter"] = self.adapter
         self.reference = reference
         self.metric: AccuracyMetric | None = None
         if reference is not None:
@@ -196,6 +240,13 @@ class Study:
         self._abort_reason: str | None = None
         self._lock = store.lock if store is not None else threading.RLock()
         self._last: IterationRecord | None = None
+        self._deciding = False  # a fit or a surrogate integration is running
+        p = config.plausibility
+        self.bounds: OutputBounds = bounds_with_overrides(
+            default_bounds(self.domain, config.vehicle.reference_area_m2),
+            (p.cd, p.cl, p.cm, p.mdot_air_kg_s),
+        )
+        self._reevaluate: list[tuple[NDArray[np.float64], str]] = []  # (z, suspect job id)
 
     # -- control and status (called from other threads) ---------------------------------
     def request_stop(self) -> None:
@@ -210,6 +261,13 @@ class Study:
         """A stop was requested and no job is running any more (queued ones never start)."""
         running = getattr(self.evaluator, "running", None)
         return self._stop_requested.is_set() and (running is None or running() == 0)
+
+    def interrupt_decision(self) -> None:
+        """From a signal handler (main thread): if a decision (fit, integration, band)
+        is running, end it now by raising :class:`Cancelled` where it is; else nothing.
+        The surrogate also checks for a stop at every evaluation (other threads)."""
+        if self._deciding:
+            raise Cancelled
 
     def _pending_items(self) -> dict[str, tuple[NDArray[np.float64], int]]:
         """A copy of the jobs in flight, taken under the store's lock: the dispatcher's
@@ -248,6 +306,7 @@ class Study:
             "trajectory_change": None if last is None or np.isinf(last.change) else last.change,
             "max_std": None if last is None else last.max_std.tolist(),
             "stop_reason": self.record.stop_reason or None,
+            "adapter": self.adapter,
             "predicted_stop": self._predicted_stop(),
             "vehicle": self.config.vehicle.to_vehicle().configurable(),  # docs/protocol.md
         }
@@ -347,6 +406,10 @@ class Study:
                     self.record.pending.pop(row.job_id, None)
                     new.append(row)
         for r in new:
+            if not r.ok:
+                log.warning(
+                    "job %s failed (%s) on %s: %s", r.job_id, r.failure_class, r.worker, r.message
+                )
             if not r.ok and self._failure_action(r.failure_class) == "abort":
                 self.abort(
                     f"job {r.job_id} failed ({r.failure_class}) and the policy for that "
@@ -359,22 +422,44 @@ class Study:
                 failure_class=r.failure_class,
                 message=r.message,
                 log_tail=r.log_tail[-2000:],
+                adapter=r.adapter,
+                diagnostics=r.diagnostics,
             )
 
     def _doe_row(self, result: EvaluationResult) -> DoeRow:
+        """The row of a finished job, through the plausibility gate's bounds (and the
+        declared adapter): a refused result is a failed row with the reason."""
         _, iteration = self.record.pending.get(result.job_id, (result.z, -1))
+        y, failure_class, message = result.y, str(result.failure_class or ""), result.message
+        diagnostics = dict(result.diagnostics)
+        refused, gate = self._refusal(result), REFUSED
+        if refused is None and y is not None:
+            refused, gate = self.bounds.violation(y), IMPLAUSIBLE
+        if refused is not None:
+            failure_class = gate
+            if y is not None:
+                diagnostics["rejected_y"] = str([float(v) for v in y])
+            y, message = None, refused
         return DoeRow(
             job_id=result.job_id,
             z=np.asarray(result.z, float),
-            y=None if result.y is None else np.asarray(result.y, float),
+            y=None if y is None else np.asarray(y, float),
             iteration=iteration,
             attempt=result.attempt,
             worker=result.worker,
             wall_s=result.wall_s,
-            failure_class=str(result.failure_class or ""),
-            message=result.message,
+            failure_class=failure_class,
+            message=message,
             log_tail=result.log_tail,
+            adapter=result.adapter,
+            diagnostics=diagnostics,
         )
+
+    def _refusal(self, result: EvaluationResult) -> str | None:
+        """Why a result computed by another adapter than the study's is not data."""
+        if not self.adapter or not result.adapter or result.adapter == self.adapter:
+            return None
+        return f"computed by adapter {result.adapter!r}, the study declares {self.adapter!r}"
 
     def _collect_all(self) -> None:
         """Wait until every submitted job has returned (the synchronous iteration)."""
@@ -413,17 +498,30 @@ class Study:
         self._collect_all()
 
     def _fit_and_fly(self) -> IterationRecord:
+        self._screen_outliers()
         Z, Y = self.record.ok_arrays()
         self.record.extra["before_iteration"] = self._loop_state()
-        t0 = time.perf_counter()
-        self.updater.update(self.bank, Z, Y)
-        t1 = time.perf_counter()
-        traj = self._with_finite_inputs(integrate_trajectory(self.config, self.bank))
-        variance = self.bank.predict_variance(traj.z)
-        t2 = time.perf_counter()
-        arrays = trajectory_arrays(traj, np.sqrt(np.maximum(variance, 0.0)))
-        self._fly_band(traj, arrays)
-        change = self.monitor.update(flight_values(traj.states_at(self.grid)))
+        self._deciding = True
+        try:
+            t0 = time.perf_counter()
+            self.updater.update(self.bank, Z, Y)
+            t1 = time.perf_counter()
+            surrogate = _CancellableProvider(self.bank, self._stop_requested)
+            traj = self._with_finite_inputs(integrate_trajectory(self.config, surrogate))
+            variance = self.bank.predict_variance(traj.z)
+            t2 = time.perf_counter()
+            arrays = trajectory_arrays(traj, np.sqrt(np.maximum(variance, 0.0)))
+            self._fly_band(traj, arrays)
+        finally:
+            self._deciding = False
+        no_new_data = bool(self.record.iterations) and len(Z) == self.record.extra.get("ok_fit")
+        if no_new_data:  # the new points all failed: the same fit is not "stagnation"
+            change = float("inf")
+            arrays.attrs["no_new_data"] = "every point since the last fit failed"
+            self.record.extra["no_new_data"] = self.record.extra.get("no_new_data", 0) + 1
+        else:
+            change = self.monitor.update(flight_values(traj.states_at(self.grid)))
+        self.record.extra["ok_fit"] = len(Z)
         arrays.attrs["reoptimised"] = self.updater.reoptimised
         self.record.extra.update(self._loop_state())
         it = IterationRecord(
@@ -440,6 +538,43 @@ class Study:
         if self.metric is not None:
             arrays.attrs.update(self.metric.errors(traj.solution))
         return it
+
+    def _screen_outliers(self) -> None:
+        """Check the results that arrived since the last fit against that fit (the
+        plausibility gate's outlier test, docs/adapters.md). A suspect row leaves the
+        DoE (class ``outlier``); with policy ``reevaluate`` its point is queued for one
+        more evaluation, and a re-evaluation that reproduces the suspect value is kept
+        (the code means it; the surrogate was wrong)."""
+        p = self.config.plausibility
+        with self._lock:
+            start = int(self.record.extra.get("screened", 0))
+            rows = self.record.doe[start:]
+            self.record.extra["screened"] = len(self.record.doe)
+            if p.outlier_policy == "accept" or not self.bank.fitted:
+                return
+            if self.bank.n_train < p.outlier_min_points:
+                return
+            repeats: dict[str, str] = self.record.extra.setdefault("reevaluations", {})
+            by_id = {r.job_id: r for r in self.record.doe}
+            for row in (r for r in rows if r.ok):
+                z = row.z.reshape(1, -1)
+                mean = self.bank.predict_mean(z)[0]
+                variance = self.bank.predict_variance(z)[0]
+                reason = outlier_reason(row.y, mean, variance, p.outlier_sigma)
+                if reason is None:
+                    continue
+                original = by_id.get(repeats.get(row.job_id, ""))
+                if original is not None:
+                    suspect = np.array(json.loads(original.diagnostics.get("rejected_y", "[]")))
+                    if suspect.shape == row.y.shape and np.allclose(suspect, row.y, rtol=1e-6):
+                        row.diagnostics["reproduces"] = original.job_id
+                        continue  # the code gives the same value again: it is data
+                row.diagnostics["rejected_y"] = str([float(v) for v in row.y])
+                row.y, row.failure_class, row.message = None, OUTLIER, reason
+                log.warning("job %s quarantined: %s", row.job_id, reason)
+                if p.outlier_policy == "reevaluate" and original is None:
+                    self._reevaluate.append((row.z.copy(), row.job_id))
+                self._emit("job_rejected", job_id=row.job_id, message=reason)
 
     def _fly_band(self, traj: Trajectory, arrays: TrajectoryArrays) -> None:
         """The trajectory band (docs/band.md), when the stop rule needs one or
@@ -534,6 +669,7 @@ class Study:
     def _infill_context(
         self, it: IterationRecord, z_k: NDArray[np.float64], variance: NDArray[np.float64]
     ) -> InfillContext:
+        z_k, variance = self._feasible(z_k, variance)
         return InfillContext(
             candidates=z_k,
             variance=variance,
@@ -545,6 +681,34 @@ class Study:
             extra={},
             dedup_tol=self._dedup_tol(),
         )
+
+    def _feasible(
+        self, z_k: NDArray[np.float64], variance: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The candidates off the failed points' neighbourhood and out of the regions the
+        failure model predicts to fail (orchestrator/core/failures.py). Final transient
+        failures (a node, not the point) and results of a wrong adapter do not count;
+        implausible and outlier results do."""
+        f = self.config.failures
+        not_the_point = ("transient", REFUSED)
+        failed = [r.z for r in self.record.doe if not r.ok and r.failure_class not in not_the_point]
+        if not failed:
+            return z_k, variance
+        ok = [r.z for r in self.record.doe if r.ok]
+        avoid = avoid_mask(
+            z_k,
+            np.array(failed),
+            np.array(ok).reshape(-1, 6),
+            self.domain,
+            radius=f.avoid_radius,
+            bandwidth=f.kde_bandwidth if f.failure_model == "kde" else None,
+            threshold=f.kde_threshold,
+        )
+        if avoid.any():
+            log.info(
+                "infill: %d of %d candidates near failed points left out", avoid.sum(), avoid.size
+            )
+        return z_k[~avoid], variance[~avoid]
 
     def _select(self, it: IterationRecord) -> NDArray[np.float64]:
         t, z_k, variance = self._candidates(it)
@@ -623,6 +787,15 @@ class Study:
         except _StopNow:
             left = len(self._pending_items())
             decision = StopDecision("stopped", f"stopped on request; {left} jobs left pending")
+        except Cancelled:
+            decision = StopDecision("stopped", "stopped on request (during a decision)")
+        skipped = int(self.record.extra.get("no_new_data", 0))
+        if skipped:
+            decision = StopDecision(
+                decision.reason,
+                f"{decision.message}; {skipped} iteration(s) whose new points all failed "
+                "did not count toward stagnation",
+            )
         self.record.stop_reason, self.record.stop_message = decision.reason or "", decision.message
         if self.store is not None:
             self.store.flush()
@@ -654,7 +827,7 @@ class Study:
             it = self._fit_and_fly()
             decision = self._decide()
             points = np.empty((0, 6)) if decision.stop else self._select(it)
-            if not decision.stop and len(points) == 0:
+            if not decision.stop and len(points) == 0 and not self._reevaluate:
                 decision = StopDecision("exhausted", "every candidate repeats a known point")
             if decision.stop:
                 self._append_iteration(it)
@@ -685,16 +858,24 @@ class Study:
                 if k == 0:
                     continue  # stop requested: the next decision says so
             points = self._select_batch(it, k) if k else np.empty((0, 6))
-            if len(points) == 0 and not self.record.pending:
+            if len(points) == 0 and not self.record.pending and not self._reevaluate:
                 self._append_iteration(it)
                 return StopDecision("exhausted", "every candidate repeats a known point")
             self._dispatch_infill(it, points)
             self._wait_for_any()
 
     def _dispatch_infill(self, it: IterationRecord, points: NDArray[np.float64]) -> None:
-        """Journal the iteration's infill points, record the iteration, then send them."""
+        """Journal the iteration's infill points (after the re-evaluations of suspect
+        results, within the budget), record the iteration, then send them."""
+        repeats, self._reevaluate = self._reevaluate, []
+        room = max(self.config.stop.budget - self.calls - len(self.record.pending), 0)
+        again = np.array([z for z, _ in repeats]).reshape(-1, 6)
+        points = np.vstack([again, np.asarray(points).reshape(-1, 6)])[:room]
         it.selected_z = points
         it.selected_job_ids = self._register(points, f"it{it.index:04d}", it.index + 1)
+        mapping = self.record.extra.setdefault("reevaluations", {})
+        for job_id, (_, original) in zip(it.selected_job_ids, repeats, strict=False):
+            mapping[job_id] = original
         self._append_iteration(it)
         self._send(it.selected_job_ids)
 

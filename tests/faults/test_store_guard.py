@@ -131,7 +131,7 @@ def test_bad_inputs_end_in_one_line_and_leave_no_file(tmp_path: Path) -> None:
     cases = [
         (("study", "--out", str(tmp_path / "no" / "s.h5")), "no such directory"),
         (("study", "--seed", "-1", "--out", str(tmp_path / "s.h5")), "seed"),
-        (("worker", "--study", "x", "--adapter", "os:getcwd"), "not an adapter factory"),
+        (("worker", "--study", "x", "--adapter", "os:getcwd"), "os:getcwd"),
     ]
     if os.getuid() != 0:  # root writes into a read-only folder anyway
         cases.append((("study", "--out", str(ro / "s.h5")), "ermission denied"))

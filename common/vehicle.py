@@ -10,11 +10,11 @@ The outline is that of Bolender & Doman, "Nonlinear longitudinal dynamical model
 air-breathing hypersonic vehicle", J. Spacecraft Rockets 44(2), 2007 [BD07] (a 100 ft
 vehicle: forebody 47 ft, engine 20 ft, aftbody 33 ft, upper surface 3 deg, lower ramp
 6.2 deg, inlet height 3.5 ft), scaled to a demonstrator of ``length_m``. Mass, span,
-centre of gravity, nozzle and elevator are ours ("tuned"): chosen so that the example
-ascent of MODEL.md (Mach 5 at 22 km to Mach 8 at 30 km, q ~ 50-70 kPa) trims with
-alpha of a few degrees, |delta| well inside +-20 deg, and a net thrust that accelerates
-the vehicle by 10-15 m/s^2 at far = 0.025. The inlet is taller than [BD07]'s (5 % of
-the length instead of 3.5 %) for that thrust margin.
+centre of gravity, nozzle, combustor divergence and elevator are ours ("tuned"):
+chosen so that the scenarios of docs/model.md (Mach 5-9.4 at 21-33 km, q ~ 40-85 kPa)
+trim with alpha of a few degrees and |delta| well inside +-20 deg, and accelerate at
+a fuel flow below the thermal-choking limit. The inlet is taller than [BD07]'s (5 % of
+the length instead of 3.5 %) for thrust margin.
 
 Body frame used throughout the representative model: origin at the nose, x aft along
 the engine axis, z up, in metres.
@@ -25,6 +25,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, replace
 from typing import Any
+
+from altraj.common.errors import UserError
 
 
 @dataclass(frozen=True)
@@ -52,11 +54,25 @@ class Vehicle:
     tank_x_fraction: float = 0.42  # propellant centroid / length [-]
     tank_z_m: float = 0.0  # propellant centroid height above the nose [m]
 
-    # --- engine
-    combustor_area_ratio: float = 2.0  # combustor exit / entry area [-] (tuned)
-    combustor_segments: int = 4  # Rayleigh segments discretising the divergent combustor
+    # --- engine (docs/model.md, "Engine")
+    # Mixed-compression inlet: behind the forebody shock, internal ramps each turn the
+    # flow further by these angles, then the cowl shock turns it back to the engine axis
+    # (Smart, "Scramjet inlets", RTO-EN-AVT-185, 2010: multi-shock 2-D inlets). Chosen
+    # (tuned) for a combustor-entry T3/T0 of ~3.4-9 and M3/M0 of ~0.25-0.35 over Mach
+    # 4.5-10, the range of Heiser & Pratt, "Hypersonic Airbreathing Propulsion", AIAA
+    # 1994, Ch. 5 (cycle static temperature ratio psi = T3/T0).
+    inlet_ramp_angles_deg: tuple[float, ...] = (6.0, 6.0, 6.0)
+    combustor_area_ratio: float = 3.0  # combustor exit / entry area [-] (tuned)
+    combustor_segments: int = 6  # Rayleigh segments discretising the divergent combustor
     nozzle_area_ratio: float = 3.0  # internal nozzle exit / combustor exit area [-] (tuned)
-    combustor_efficiency: float = 0.9  # fraction of the fuel's heating value released [-]
+    combustor_efficiency: float = 0.9  # heat released / heating value, burning fully [-]
+    # Ignition: the burnt fraction rises as a logistic of the combustor-entry static
+    # temperature, half at ignition_temperature_k. Hydrogen-air self-ignites within a
+    # scramjet's ~1 ms residence time at roughly 850-1000 K (Huber, Schexnayder &
+    # McClinton, NASA TP-1457, 1979; Segal, "The Scramjet Engine", CUP 2009, Ch. 5);
+    # the half point slightly below that range stands for cavity flameholding (assumed).
+    ignition_temperature_k: float = 800.0  # combustor-entry T of half the full burn [K]
+    ignition_width_k: float = 40.0  # logistic width: 12 % -> 88 % over +-2 widths [K]
     stoichiometric_far: float = 0.0292  # H2-air stoichiometric fuel-to-air ratio [-]
     fuel_heating_value_j_kg: float = 120.0e6  # lower heating value of H2 [J/kg]
     wall_temperature_k: float = 1000.0  # radiation-cooled skin temperature [K] (assumed)
@@ -82,6 +98,10 @@ class Vehicle:
     def inlet_height_m(self) -> float:
         """Inlet (and combustor) height [m]."""
         return self.inlet_height_fraction * self.length_m
+
+    @property
+    def inlet_ramp_angles_rad(self) -> tuple[float, ...]:
+        return tuple(math.radians(a) for a in self.inlet_ramp_angles_deg)
 
     @property
     def upper_angle_rad(self) -> float:
@@ -128,3 +148,19 @@ CONFIGURABLE: tuple[str, ...] = (
 POSITIVE: tuple[str, ...] = CONFIGURABLE[:4]
 
 VEHICLE = Vehicle()
+
+
+class VehicleMismatch(UserError):
+    """A worker's exact code models another vehicle than the study's (one line)."""
+
+
+def vehicle_difference(mine: dict[str, float], study: dict[str, Any]) -> str | None:
+    """None if the study's published vehicle (:meth:`Vehicle.configurable`) is ``mine``,
+    else one line naming the first field that differs (relative tolerance 1e-9)."""
+    for name in CONFIGURABLE:
+        theirs = study.get(name)
+        if not isinstance(theirs, int | float) or isinstance(theirs, bool):
+            return f"the study's vehicle has no valid {name} (got {theirs!r})"
+        if not math.isclose(mine[name], float(theirs), rel_tol=1e-9, abs_tol=0.0):
+            return f"{name} is {mine[name]:g} here but {float(theirs):g} in the study"
+    return None

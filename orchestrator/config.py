@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from altraj.common.atmosphere import MAX_ALTITUDE_M
 from altraj.common.domain import Domain
 from altraj.common.errors import UserError
 from altraj.common.vehicle import VEHICLE, Vehicle
@@ -72,12 +73,13 @@ class ControlLaw(_Section):
     fuel-to-air ratio far(t) [-], held constant beyond the tables' ends."""
 
     # The example ascent (MODEL.md): a pull-up, a push-over and a second climb, with
-    # the fuel-to-air ratio stepped up, cut back and raised again; Mach 5 at 22 km to
-    # Mach 8.3 at 31.5 km in 120 s, q 46-74 kPa, alpha 1.5-4.1 deg, delta 2.5-5.2 deg.
+    # the fuel-to-air ratio raised, cut back and raised again, below the thermal-choking
+    # limit all along (docs/model.md); Mach 5 at 22 km to Mach 8.1 at 31.7 km in 120 s,
+    # q 42-72 kPa, alpha 1.3-4.1 deg, delta -0.1-2.4 deg.
     pitch_times_s: list[float] = [0.0, 10.0, 30.0, 60.0, 90.0, 120.0]
     pitch_deg: list[float] = [5.5, 6.5, 5.0, 5.5, 4.5, 4.5]
     far_times_s: list[float] = [0.0, 20.0, 50.0, 80.0, 120.0]
-    far: list[float] = [0.018, 0.028, 0.022, 0.012, 0.02]
+    far: list[float] = [0.013, 0.016, 0.021, 0.012, 0.02]
 
     @model_validator(mode="after")
     def _tables(self) -> ControlLaw:
@@ -141,6 +143,12 @@ class DomainConfig(_Section):
             lo, hi = getattr(self, name)
             if not lo < hi:
                 raise ValueError(f"{name}: lower bound {lo} must be below upper bound {hi}")
+        lo, hi = self.altitude_m
+        if not (lo >= 0.0 and hi <= MAX_ALTITUDE_M):
+            raise ValueError(
+                f"altitude_m: [{lo:g}, {hi:g}] leaves the standard atmosphere's "
+                f"[0, {MAX_ALTITUDE_M:.0f}] m"
+            )
         return self
 
 
@@ -319,7 +327,7 @@ class ScenarioInfo(_Section):
     """What a scenario is (shown by ``altraj scenarios``); no effect on the study."""
 
     name: str = "example-ascent"
-    description: str = "Mach 5 at 22 km to Mach 8.3 at 31.5 km in 120 s (the quick start)"
+    description: str = "Mach 5 at 22 km to Mach 8.1 at 31.7 km in 120 s (the quick start)"
 
 
 class StudyConfig(_Section):
@@ -348,6 +356,14 @@ class StudyConfig(_Section):
                 f"{self.infill.initial_points} points of the initial DoE (infill.initial_points)"
             )
         d = self.domain
+        for name, value, (lo, hi) in (
+            ("altitude_m", self.initial.altitude_m, d.altitude_m),
+            ("mach", self.initial.mach, d.mach),
+        ):
+            if not lo <= value <= hi:
+                raise ValueError(
+                    f"initial.{name}: {value:g} is outside the domain's [{lo:g}, {hi:g}]"
+                )
         lo, hi = d.far
         if not all(lo <= f <= hi for f in self.control.far):
             raise ValueError(f"control.far: values must lie in the domain's far range [{lo}, {hi}]")

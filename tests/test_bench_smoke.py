@@ -122,3 +122,13 @@ def test_tolerance_bench_reports_convergence(capsys):
     # the reference's own error is well below the floor it is used to state
     assert out["reference"]["own_error"]["error_pct"] < 0.2 * out["metric_floor"]["error_pct"]
     assert out["cheapest_direct"]["0.1"] == loose["exact_calls"]
+
+
+def test_engine_bench_reports_the_started_regime(capsys):
+    assert main(["bench", "engine", "--scenario", "climb-cruise", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["started_everywhere"] is True
+    assert out["reference"]["steps"] + 1 == len(out["rows"])
+    lo, hi = out["ranges"]["t3_k"]
+    assert 700.0 < lo < hi < 2300.0
+    assert out["ranges"]["tt_ratio"][1] <= 1.0

@@ -121,7 +121,9 @@ def test_no_trim_at_the_start_gives_the_initial_point():
 
 
 def test_starting_outside_the_domain_is_reported_without_any_call():
-    config = StudyConfig(domain=DomainConfig(mach=(5.5, 10.0)))
+    # the config refuses such a start; the integrator must still end it cleanly
+    fields = {name: getattr(StudyConfig(), name) for name in StudyConfig.model_fields}
+    config = StudyConfig.model_construct(**{**fields, "domain": DomainConfig(mach=(5.5, 10.0))})
     outer = CountingProvider(ascent())
     traj = integrate_trajectory(config, outer)
     assert traj.status == "left_domain:mach" and traj.t.tolist() == [0.0]

@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 
 from altraj.bench.timing import format_table, machine, machine_line, progress
-from altraj.bench.tolerance import DEFAULT_RTOLS, sweep_factors
+from altraj.bench.tolerance import DEFAULT_RTOLS, sweep_factors, sweep_table, tolerance_study
 from altraj.orchestrator.commands.common_args import add_config_argument, config_from_args
 from altraj.orchestrator.config import StudyConfig, parse_config
 from altraj.orchestrator.core.metrics import ACCURACY_LEVELS_PCT, accuracy_key, calls_to_accuracy
@@ -234,7 +234,9 @@ def strategy_summary(runs: list[dict], checkpoints: list[int]) -> dict[str, Any]
 def accuracy_quartiles(runs: list[dict]) -> dict[str, dict[str, Any]]:
     """Per level: median, q25, q75 of the runs' calls to accuracy over all runs, a run
     that never reached the level counting as infinitely many calls (so a quantile that
-    falls on such runs is None), and how many reached it."""
+    falls on such runs is None), and how many reached it. The quantiles are order
+    statistics (numpy's "lower" method: always one run's value, never interpolated
+    towards an unreached run)."""
     out: dict[str, dict[str, Any]] = {}
     for level in ACCURACY_LEVELS_PCT:
         key = accuracy_key(level)
@@ -512,7 +514,6 @@ def stagnation_table(stag: dict[str, Any] | None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from altraj.bench.tolerance import tolerance_study
     from altraj.common.errors import UserError
     from altraj.orchestrator.reference import cached_reference
 
@@ -560,8 +561,6 @@ def run(args: argparse.Namespace) -> int:
     )
     print(accuracy_table(doc) + "\n")
     print("direct baseline (tolerance sweep):")
-    from altraj.bench.tolerance import sweep_table
-
     print(sweep_table(direct["rows"]) + "\n")
     print("error at fixed exact calls: median [25 %, 75 %] over the runs still going (n)")
     print(results_table(doc) + "\n")

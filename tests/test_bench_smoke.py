@@ -44,6 +44,16 @@ def test_decision_bench_json(capsys: pytest.CaptureFixture[str]) -> None:
     for t in doc["timings"]:
         assert t["total_s"] == pytest.approx(sum(t["parts_s"].values()))
         assert t["steps"] > 1 and t["lml_evaluations"] > 0
+        assert t["policy_total_s"] == pytest.approx(sum(t["policy_parts_s"].values()))
+
+
+def test_decision_bench_above_the_cold_and_refit_limits(capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["bench", "decision", "--sizes", "16,40", "--repeats", "1", "--json"]
+    doc = _json_stdout(capsys, [*argv, "--cold-max", "20", "--refit-max", "20"])
+    small, large = doc["timings"]
+    assert small["cold_fit_s"] > 0 and small["refit_s"] > 0
+    assert large["cold_fit_s"] is None and large["refit_s"] is None and large["total_s"] is None
+    assert large["policy_total_s"] > 0 and large["update_s"] > 0
 
 
 def test_checkpoints_show_only_computed_values() -> None:
@@ -132,3 +142,21 @@ def test_engine_bench_reports_the_started_regime(capsys):
     lo, hi = out["ranges"]["t3_k"]
     assert 700.0 < lo < hi < 2300.0
     assert out["ranges"]["tt_ratio"][1] <= 1.0
+
+
+def test_policies_bench_json(capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["bench", "policies", "--scenarios", "example-ascent", "--policies", "refit,every_k"]
+    doc = _json_stdout(capsys, [*argv, "--seeds", "0", "--budget", "26", "--json"])
+    by_policy = {s["policy"]: s for s in doc["summary"]}
+    assert set(by_policy) == {"refit", "every_k"}
+    assert by_policy["refit"]["reoptimised"] == by_policy["refit"]["iterations"]
+    assert by_policy["every_k"]["reoptimised"] < by_policy["every_k"]["iterations"]
+    assert all(r["exact_calls"] <= 26 for r in doc["runs"])
+
+
+def test_time_to_accuracy_is_when_the_error_stays_below_the_level() -> None:
+    from altraj.bench.speedup import time_to_accuracy
+
+    history = [(11.0, 1.0), (12.0, 0.05), (13.0, 0.2), (14.0, 0.05), (15.0, 0.005)]
+    assert time_to_accuracy(history, 10.0) == {"0.1": 4.0, "0.01": 5.0}
+    assert time_to_accuracy(history[:3], 10.0) == {"0.1": None, "0.01": None}

@@ -23,8 +23,8 @@ from pydantic import (
     model_validator,
 )
 
+from altraj.common.failures import FailureClass
 from altraj.common.keys import NAME_PATTERN
-from altraj.worker.adapters.base import FailureClass
 
 SCHEMA_VERSION = 1
 MAX_PAYLOAD_BYTES = 1 << 20  # 1 MiB: checked before any parsing
@@ -86,7 +86,7 @@ class NoJob(Message):
 
 
 class Failure(BaseModel):
-    """A classified failure of one evaluation (see altraj.worker.adapters.base)."""
+    """A classified failure of one evaluation (see altraj.common.failures)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
     failure_class: FailureClass
@@ -112,6 +112,7 @@ class Result(Message):
     wall_s: float = Field(ge=0, allow_inf_nan=False)
     want_job: bool = False
     capabilities: dict[str, Scalar] = Field(default_factory=dict)
+    diagnostics: dict[str, Scalar] = Field(default_factory=dict, max_length=64)
 
     @model_validator(mode="after")
     def _exactly_one_outcome(self) -> Result:
@@ -170,7 +171,8 @@ class DispatcherStatus(BaseModel):
     rejected: int = Field(ge=0)
     duplicates: int = Field(ge=0)
     paused: bool
-    workers: list[WorkerStatus]
+    workers: list[WorkerStatus]  # at most a few hundred: see workers_live
+    workers_live: int = Field(default=0, ge=0)  # every live worker, listed or not
 
 
 class Status(Message):

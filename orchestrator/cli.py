@@ -35,6 +35,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "list the shipped benchmark scenarios (--scenario NAME)",
     ),
     "adapters": ("altraj.worker.adapters.listing", "list built-in and plugin adapters"),
+    "adapter": ("altraj.orchestrator.commands.adapter_check", "check an adapter on one point"),
     "config": (
         "altraj.orchestrator.commands.config",
         "the study config: defaults as TOML, JSON schema, reference page",

@@ -44,12 +44,15 @@ def serve_study(
     reference: TrajectoryArrays | None = None,
     on_progress: Callable[[dict[str, Any]], None] | None = None,
     on_ready: Callable[[Study], None] | None = None,
+    adapter: str = "",
 ) -> StudySummary:
     """Run ``config``'s study on whatever workers join ``transport``; returns its summary.
 
     SIGTERM / SIGINT ask the study to stop (jobs in flight are still collected);
     a ``stop`` on the control key does the same. ``on_ready(study)`` is called once
     the dispatcher serves (e.g. to start a watchdog that may ``study.abort(...)``).
+    ``adapter`` is the identity the study declares (docs/adapters.md): workers with
+    another refuse to join, results computed by another are not data.
     """
     with ExitStack() as stack:
         session = open_session(transport)
@@ -62,6 +65,7 @@ def serve_study(
             status=lambda: holder["study"].status(),
             on_control={"stop": lambda: holder["study"].request_stop()},
             config=dispatcher_config,
+            on_lease=store.leased,
         )
         evaluator = ZenohEvaluator(dispatcher, queue_allowance=queue_allowance)
         stack.callback(evaluator.close)
@@ -71,10 +75,17 @@ def serve_study(
             if on_progress is not None:
                 on_progress(event)
 
-        study = Study(config, evaluator, store=store, reference=reference, on_progress=publish)
+        study = Study(
+            config,
+            evaluator,
+            store=store,
+            reference=reference,
+            on_progress=publish,
+            adapter=adapter,
+        )
         holder["study"] = study
-        for job_id, (z, _) in store.record.pending.items():
-            evaluator.submit(job_id, z)  # resume: same ids, before the workers pull
+        for job_id, (z, _) in store.record.pending.items():  # resume: same ids and leases,
+            evaluator.submit(job_id, z, store.record.leases.get(job_id))  # before any pull
         dispatcher.start()
         _stop_on_signals(study)
         if on_ready is not None:
@@ -99,6 +110,7 @@ def _stop_on_signals(study: Study) -> None:
             "signal %d: stopping after the jobs in flight (signal again to stop now)", signum
         )
         study.request_stop()
+        study.interrupt_decision()  # a fit or integration in progress ends now
 
     for signum in (signal.SIGTERM, signal.SIGINT):
         signal.signal(signum, handle)

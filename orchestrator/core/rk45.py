@@ -297,7 +297,7 @@ class DormandPrince45:
             try:
                 y_new, f_new, aux_new = self._attempt(h)
             except self.boundary as exc:  # fun fails inside the step: bisect towards it
-                if h_abs <= self.boundary_tol:
+                if h_abs <= self.boundary_tol or 0.5 * h_abs < min_step:
                     raise BoundaryReached(t, h_abs, exc) from exc
                 h_abs *= 0.5
                 rejected = True

@@ -10,9 +10,9 @@ import time
 import numpy as np
 import pytest
 from ambiance import Atmosphere
+from short_study import short_config
 
 from altraj.common.domain import IDX_CD
-from altraj.orchestrator.config import parse_config
 from altraj.orchestrator.core.failures import avoid_mask, failure_probability
 from altraj.orchestrator.core.plausibility import default_bounds, outlier_reason
 from altraj.orchestrator.core.rk45 import StepSizeTooSmall, integrate
@@ -22,14 +22,8 @@ from altraj.orchestrator.study import Study
 from altraj.worker.adapters.base import AdapterFailure, FailureClass
 from altraj.worker.models.representative import evaluate_point
 
-SHORT = {"integrator": {"t_final_s": 40.0}}
-
-
-def config(**sections):
-    data = {k: dict(v) for k, v in SHORT.items()}
-    for name, values in sections.items():
-        data.setdefault(name, {}).update(values)
-    return parse_config(data)
+# A short scenario (40 s of the example ascent) keeps these tests fast.
+config = short_config
 
 
 @pytest.fixture(scope="module")

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from short_study import short_config
 
 from altraj.common.domain import N_Z
-from altraj.orchestrator.config import parse_config
 from altraj.orchestrator.core.doe import adapted_lhs
 from altraj.orchestrator.evaluator import LocalEvaluator
 from altraj.orchestrator.reference import compute_reference
@@ -16,14 +16,7 @@ from altraj.worker.adapters.base import AdapterFailure, FailureClass
 from altraj.worker.models.representative import evaluate_point
 
 # A short scenario (40 s of the example ascent) keeps these tests fast.
-SHORT = {"integrator": {"t_final_s": 40.0}}
-
-
-def config(**sections):
-    data = {k: dict(v) for k, v in SHORT.items()}
-    for name, values in sections.items():
-        data.setdefault(name, {}).update(values)
-    return parse_config(data)
+config = short_config
 
 
 @pytest.fixture(scope="module")

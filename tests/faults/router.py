@@ -2,31 +2,15 @@
 
 ``python router.py ENDPOINT`` opens a router session listening on ENDPOINT with
 altraj's settings (:func:`altraj.common.session.router_transport`), prints ``READY`` and
-serves until SIGTERM/SIGINT (or a SIGKILL, which is the point).
+serves until SIGTERM/SIGINT (or a SIGKILL, which is the point). The same router as
+``altraj bench faults`` uses (:func:`altraj.bench.fault_scenarios.router_main`).
 """
 
 from __future__ import annotations
 
-import signal
 import sys
-import threading
 
-from altraj.common.session import open_session, router_transport
-
-
-def main() -> int:
-    """Serve as a router on ``sys.argv[1]`` until a stop signal."""
-    stop = threading.Event()
-    for signum in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(signum, lambda _signum, _frame: stop.set())
-    session = open_session(router_transport((sys.argv[1],)))
-    try:
-        print("READY", flush=True)
-        stop.wait()
-    finally:
-        session.close()
-    return 0
-
+from altraj.bench.fault_scenarios import router_main
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(router_main(sys.argv[1]))

@@ -1,0 +1,141 @@
+"""Hyperparameter uncertainty: a Laplace posterior over each GP's log length scales and
+log signal variance, and what the fit summary should warn about.
+
+Why. With maximum-likelihood (plug-in) hyperparameters the GP predictive interval is
+too narrow at the sizes a study works at: on functions drawn from a GP with known
+hyperparameters (6-D Matérn-5/2, the setting of tests/test_calibration.py, 6 function
+draws x 4 outputs x 100 test points each) the nominal 90 % interval held 61 % of test
+values at n = 20, 74 % at n = 40, 83 % at n = 80. Scaling the variance by the mean
+squared leave-one-out z-score (R&W Sec. 5.4.2) did not help (56-65 % at n = 20): the
+LOO residuals are computed with the same over-confident hyperparameters. Averaging
+over hyperparameters did: the Laplace mixture below held 90 %, 86 % and 87 %.
+
+Method. At the fitted theta-hat of output j, H_j = -d2 log p(y | theta) / d theta2 by
+forward differences of the analytic gradient (:func:`~altraj.orchestrator.core.gp.
+log_marginal_likelihood`, step :data:`HESSIAN_STEP`), over the length scales and the
+signal variance (the noise stays at its fitted value). The posterior over log theta
+is approximated by N(theta-hat, H^-1) (MacKay 1992; R&W Sec. 5.2 with a flat prior),
+eigenvalues of H floored at 1 / :data:`MAX_LOG_SD`^2 (directions the likelihood does
+not constrain, e.g. a length scale at its upper bound, get a log-sd of
+:data:`MAX_LOG_SD`: a weak prior around theta-hat, instead of an improper one), draws
+clipped to the bounds. The predictive is the mixture over the draws; its covariance
+about the plug-in mean mu-hat at points Z is
+
+    E_s[ C_s(Z) + (mu_s(Z) - mu-hat(Z)) (mu_s(Z) - mu-hat(Z))^T ],
+
+which is what the linearised error estimate and the band need.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from altraj.common.domain import N_Y, N_Z, Y_NAMES, Z_NAMES
+from altraj.orchestrator.core.gp import (
+    IDX_LOG_NOISE,
+    N_THETA,
+    GPBank,
+    log_marginal_likelihood,
+    squared_differences,
+)
+
+Array = NDArray[np.float64]
+
+HESSIAN_STEP = 1e-4
+"""Forward-difference step in log theta for the Hessian of the log marginal likelihood."""
+MAX_LOG_SD = 8.0
+"""Largest posterior standard deviation of a log hyperparameter: directions the
+likelihood leaves flat spread over the whole bounds (clipped). Measured: 2.0 held 71 %,
+4.0 83 %, 8.0 90 % at n = 20 (6 draws, tests/test_calibration.py setting)."""
+BOUND_TOL = 1e-6
+"""A log hyperparameter within this of a bound sits at it."""
+STATIONARY_GRAD = 1.0
+"""A projected log-likelihood gradient above this [nats per log unit] means the
+optimiser stopped short of a stationary point."""
+DEFAULT_DRAWS = 16
+
+
+def _standardised(bank: GPBank, y: Array) -> Array:
+    return (np.asarray(y, dtype=float) - bank.output_mean) / bank.output_scale
+
+
+def laplace_draws(bank: GPBank, y: Array, n_draws: int, rng: np.random.Generator) -> Array:
+    """``n_draws`` hyperparameter draws (n_draws, 4, N_THETA) from the Laplace posterior
+    of each GP of the fitted ``bank`` (module docstring); ``y`` (n, 4) its training
+    outputs, original units."""
+    sq_diff = squared_differences(bank.training_inputs)
+    y_std = _standardised(bank, y)
+    theta = bank.theta
+    lo, hi = bank.bounds[:, 0], bank.bounds[:, 1]
+    free = [k for k in range(N_THETA) if k != IDX_LOG_NOISE]
+    draws = np.repeat(theta[None], n_draws, axis=0)
+    for j in range(N_Y):
+        _, g0 = log_marginal_likelihood(theta[j], sq_diff, y_std[:, j], bank.kernel)
+        H = np.empty((len(free), len(free)))
+        for a, k in enumerate(free):
+            shifted = theta[j].copy()
+            shifted[k] += HESSIAN_STEP
+            g = log_marginal_likelihood(shifted, sq_diff, y_std[:, j], bank.kernel)[1]
+            H[:, a] = -(g[free] - g0[free]) / HESSIAN_STEP
+        w, V = np.linalg.eigh(0.5 * (H + H.T))
+        w = np.maximum(w, 1.0 / MAX_LOG_SD**2)
+        root = V / np.sqrt(w)
+        step = rng.standard_normal((n_draws, len(free))) @ root.T
+        draws[:, j, free] = np.clip(theta[j, free] + step, lo[free], hi[free])
+    return draws
+
+
+def conditioned_banks(bank: GPBank, z: Array, y: Array, thetas: Array) -> list[GPBank]:
+    """Copies of ``bank`` conditioned on (z, y) at each hyperparameter draw (K, 4, N_THETA)."""
+    banks = []
+    for theta in thetas:
+        clone = copy.copy(bank)
+        clone.condition(z, y, theta)
+        banks.append(clone)
+    return banks
+
+
+def mixture_covariance(bank: GPBank, banks: Sequence[GPBank], z: Array) -> Array:
+    """(4, m, m) covariance of the mixture predictive about ``bank``'s mean at z (m, 6),
+    original units (module docstring); no draws gives the plug-in covariance."""
+    if not banks:
+        return bank.predict_covariance(z)
+    mean = bank.predict_mean(z)
+    out = np.zeros((N_Y, len(z), len(z)))
+    for b in banks:
+        d = b.predict_mean(z) - mean
+        out += b.predict_covariance(z) + np.einsum("aj,bj->jab", d, d)
+    return out / len(banks)
+
+
+def fit_warnings(bank: GPBank, y: Array) -> list[str]:
+    """One line per output whose hyperparameters sit at a bound, or whose optimiser
+    stopped where the projected gradient of the log likelihood is not ~0."""
+    theta, (lo, hi) = bank.theta, bank.bounds.T
+    names = [f"length scale of {name}" for name in Z_NAMES[:N_Z]] + ["signal variance", "noise"]
+    sq_diff = squared_differences(bank.training_inputs)
+    y_std = _standardised(bank, y)
+    lines = []
+    for j, output in enumerate(Y_NAMES):
+        at = []
+        for k, name in enumerate(names):
+            if theta[j, k] <= lo[k] + BOUND_TOL:
+                at.append(f"{name} at its lower bound {np.exp(lo[k]):.3g}")
+            elif theta[j, k] >= hi[k] - BOUND_TOL:
+                at.append(f"{name} at its upper bound {np.exp(hi[k]):.3g}")
+        try:
+            _, grad = log_marginal_likelihood(theta[j], sq_diff, y_std[:, j], bank.kernel)
+        except np.linalg.LinAlgError:
+            grad = np.full(N_THETA, np.inf)
+        grad = np.where((theta[j] <= lo + BOUND_TOL) & (grad < 0), 0.0, grad)
+        grad = np.where((theta[j] >= hi - BOUND_TOL) & (grad > 0), 0.0, grad)
+        if np.max(np.abs(grad)) > STATIONARY_GRAD:
+            size = float(np.max(np.abs(grad)))
+            at.append(f"optimiser stopped off a stationary point (|gradient| {size:.3g})")
+        if at:
+            lines.append(f"{output} GP: " + "; ".join(at))
+    return lines

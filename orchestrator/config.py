@@ -158,6 +158,12 @@ class SurrogateConfig(_Section):
     update_policy: str = Field(
         "refit", description="how the bank follows the DoE (orchestrator/core/updating.py)"
     )
+    hyperparameter_draws: int = Field(
+        16,
+        ge=0,
+        description="Laplace draws of the hyperparameters for the band and the error "
+        "estimate (orchestrator/core/calibration.py); 0: plug-in",
+    )
 
     @field_validator("update_policy")
     @classmethod
@@ -241,6 +247,15 @@ class StopConfig(_Section):
         0, ge=0, description="sample trajectories per iteration (0: 32 if the rule needs them)"
     )
     band_quantiles: tuple[float, float] = (0.05, 0.95)
+    error_tolerance: float = Field(
+        0.01, gt=0, description="rule 'error': estimated mean error of h and Mach [%]"
+    )
+    error_confidence: float = Field(
+        0.9, gt=0, lt=1, description="rule 'error': probability that the error is below"
+    )
+    error_estimate: bool = Field(
+        False, description="compute the linearised error estimate even if no rule needs it"
+    )
 
     @field_validator("rule")
     @classmethod

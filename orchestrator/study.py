@@ -22,6 +22,7 @@ every idle worker busy with batch points conditioned on the ones in flight).
 from __future__ import annotations
 
 import dataclasses
+import logging
 import threading
 import time
 from collections.abc import Callable
@@ -41,7 +42,9 @@ from altraj.orchestrator.core.band import (
     band_samples,
     sample_trajectories,
 )
+from altraj.orchestrator.core.calibration import conditioned_banks, fit_warnings, laplace_draws
 from altraj.orchestrator.core.doe import adapted_lhs
+from altraj.orchestrator.core.error_estimate import ErrorEstimate, surrogate_error
 from altraj.orchestrator.core.gp import GPBank
 from altraj.orchestrator.core.metrics import mean_relative_error_pct, resample_held
 from altraj.orchestrator.core.stop_rules import LoopState, decide, make_stop_rule
@@ -62,6 +65,7 @@ GRID_POINTS = 201  # common time grid of the stagnation rule
 TRIM_SWEEP = 5  # elevator settings offered for infill where the surrogate cannot trim
 
 ProgressSink = Callable[[dict[str, Any]], None]
+log = logging.getLogger(__name__)
 
 
 class StudyAborted(UserError):
@@ -144,6 +148,9 @@ class Study:
         )
         self.grid = np.linspace(0.0, config.integrator.t_final_s, GRID_POINTS)
         self.band: BandResult | None = None  # the last iteration's band on self.grid
+        self.error: ErrorEstimate | None = None  # the last iteration's error estimate
+        self._hyper_banks: list[GPBank] = []  # the bank at hyperparameter draws
+        self._fit_warnings: list[str] = []
         self._start = time.perf_counter()
         self._stop_requested = threading.Event()
         self._abort_reason: str | None = None
@@ -310,6 +317,9 @@ class Study:
         variance = self.bank.predict_variance(traj.z)
         t2 = time.perf_counter()
         arrays = trajectory_arrays(traj, np.sqrt(np.maximum(variance, 0.0)))
+        self._check_fit(Y, arrays)
+        self._draw_hyperparameters(Z, Y)
+        self._estimate_error(traj, arrays)
         self._fly_band(traj, arrays)
         grid_values = resample_held(self.grid, traj.t, traj.z[:, [IDX_H, IDX_MACH]])
         change = self.monitor.update(grid_values)
@@ -329,6 +339,55 @@ class Study:
             arrays.attrs.update(reference_errors(self.reference, arrays))
         return it
 
+    def _check_fit(self, Y: NDArray[np.float64], arrays: TrajectoryArrays) -> None:
+        """Hyperparameters at a bound or a fit off a stationary point: in the iteration's
+        attrs (``fit_warnings``), and, when they change, in the log and as a
+        ``fit_warning`` progress event."""
+        warnings = fit_warnings(self.bank, Y)
+        if warnings:
+            arrays.attrs["fit_warnings"] = "\n".join(warnings)
+        if warnings != self._fit_warnings:
+            for line in warnings:
+                log.warning("fit: %s", line)
+            if warnings:
+                self._emit("fit_warning", warnings=warnings)
+            self._fit_warnings = warnings
+
+    def _needs_error_estimate(self) -> bool:
+        return (
+            self.stop_rule.needs_error_estimate
+            or self.strategy.needs_error_estimate
+            or self.config.stop.error_estimate
+        )
+
+    def _draw_hyperparameters(self, Z: NDArray[np.float64], Y: NDArray[np.float64]) -> None:
+        """The bank at ``surrogate.hyperparameter_draws`` Laplace draws (docs/band.md),
+        seeded by (study seed, iteration), when the band or the error estimate needs it."""
+        self._hyper_banks = []
+        draws = self.config.surrogate.hyperparameter_draws
+        if draws == 0 or not (self._needs_error_estimate() or band_samples(self.config.stop)):
+            return
+        rng = np.random.default_rng([self.config.infill.seed, len(self.record.iterations), 7])
+        thetas = laplace_draws(self.bank, Y, draws, rng)
+        self._hyper_banks = conditioned_banks(self.bank, Z, Y, thetas)
+
+    def _estimate_error(self, traj: Trajectory, arrays: TrajectoryArrays) -> None:
+        """The linearised error estimate (docs/band.md) when a rule, the strategy or
+        ``stop.error_estimate`` asks for it: ``attrs`` ``error_alt_pct`` /
+        ``error_mach_pct`` (the ``stop.error_confidence`` quantile of the mean relative
+        error [%]) and ``error_s``. A trajectory of fewer than two points has none."""
+        self.error = None
+        if not self._needs_error_estimate() or len(traj.t) < 2:
+            return
+        start = time.perf_counter()
+        self.error = surrogate_error(self.config, self.bank, traj, self._hyper_banks)
+        pct = self.error.mean_error_pct(self.config.stop.error_confidence)
+        arrays.attrs.update(
+            error_alt_pct=float(pct[0]),
+            error_mach_pct=float(pct[1]),
+            error_s=time.perf_counter() - start,
+        )
+
     def _fly_band(self, traj: Trajectory, arrays: TrajectoryArrays) -> None:
         """The trajectory band (docs/band.md), when the stop rule needs one or
         ``stop.band_samples`` > 0: M posterior-sample trajectories, seeded by (study seed,
@@ -342,7 +401,9 @@ class Study:
             return
         start = time.perf_counter()
         seed = (self.config.infill.seed, len(self.record.iterations))
-        samples = sample_trajectories(self.config, self.bank, n_samples, seed)
+        samples = sample_trajectories(
+            self.config, self.bank, n_samples, seed, banks=self._hyper_banks
+        )
         self.band = band_from_trajectories(samples, self.grid, stop.band_quantiles)
         on_steps = band_from_trajectories(samples, traj.t, stop.band_quantiles)
         arrays.band_lo, arrays.band_hi = on_steps.lo[:, :N_STORED], on_steps.hi[:, :N_STORED]
@@ -386,7 +447,7 @@ class Study:
             domain=self.domain,
             bank=self.bank,
             iteration=it.index,
-            extra={},
+            extra={"error_estimate": self.error, "hyper_banks": self._hyper_banks},
         )
 
     def _select(self, it: IterationRecord) -> NDArray[np.float64]:
@@ -405,7 +466,17 @@ class Study:
             "t_end_s": float(it.trajectory.t[-1]),
             "fit_s": it.fit_s,
             "trajectory_s": it.trajectory_s,
-            **{k: attrs[k] for k in ("alt_mean_pct", "mach_mean_pct", "band_width") if k in attrs},
+            **{
+                k: attrs[k]
+                for k in (
+                    "alt_mean_pct",
+                    "mach_mean_pct",
+                    "band_width",
+                    "error_alt_pct",
+                    "error_mach_pct",
+                )
+                if k in attrs
+            },
         }
 
     # -- drivers --------------------------------------------------------------------------
@@ -448,7 +519,7 @@ class Study:
         if self._stop_requested.is_set():
             return StopDecision("stopped", "stopped on request")
         width = None if self.band is None else self.band.relative_width
-        state = LoopState(self.monitor, self.calls + in_flight, width)
+        state = LoopState(self.monitor, self.calls + in_flight, width, self.error)
         return decide(self.stop_rule, state, self.config.stop)
 
     def _run_active(self) -> StopDecision:

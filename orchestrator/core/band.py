@@ -127,10 +127,12 @@ def sample_trajectories(
     n_samples: int,
     seed: int | Sequence[int] = 0,
     n_features: int = DEFAULT_FEATURES,
+    banks: Sequence[GPBank] = (),
 ) -> list[Trajectory]:
-    """M = ``n_samples`` trajectories, each on one posterior sample of the fitted ``bank``,
-    through the same dynamics, trim and integrator as the mean trajectory."""
-    samples = draw_posterior_samples(bank, n_samples, seed, n_features)
+    """M = ``n_samples`` trajectories, each on one posterior sample of the fitted ``bank``
+    (or of the hyperparameter-draw ``banks`` in turn), through the same dynamics, trim
+    and integrator as the mean trajectory."""
+    samples = draw_posterior_samples(bank, n_samples, seed, n_features, banks)
     return [integrate_trajectory(config, sample) for sample in samples]
 
 

@@ -47,6 +47,7 @@ from altraj.common.atmosphere import atmosphere as standard_atmosphere
 from altraj.common.domain import N_Y
 from altraj.orchestrator.config import StudyConfig
 from altraj.orchestrator.core.aero import AeroProvider
+from altraj.orchestrator.core.calibration import mixture_covariance
 from altraj.orchestrator.core.dynamics import (
     IDX_R,
     IDX_V,
@@ -55,6 +56,7 @@ from altraj.orchestrator.core.dynamics import (
     Atmosphere,
     TrimmedDynamics,
 )
+from altraj.orchestrator.core.gp import GPBank
 from altraj.orchestrator.core.trajectory import Trajectory
 
 Array = NDArray[np.float64]
@@ -211,18 +213,28 @@ def _rate(A: Array, Y: Array, i: int, forcing_i: Array, forcing_next: Array) -> 
 
 @dataclass(frozen=True)
 class ErrorEstimate:
-    """The linearised error of h [m] and Mach [-] at the nodes ``t`` (N,) [s].
+    """The linearised error of h [m] and Mach [-] at the nodes of ``linearisation``.
 
-    ``covariance`` (2, N, N) per variable, ``sd`` (N, 2) its square root diagonal,
-    ``values`` (N, 2) the mean trajectory's h and Mach there.
+    ``output_covariance`` (4, N, N) is the surrogate outputs' error covariance at the
+    node inputs (original units squared), ``covariance`` (2, N, N) that of h and Mach.
     """
 
-    t: Array
-    values: Array
+    linearisation: Linearisation
+    output_covariance: Array
     covariance: Array
 
     @property
+    def t(self) -> Array:
+        return self.linearisation.t
+
+    @property
+    def values(self) -> Array:
+        """(N, 2) the mean trajectory's h [m] and Mach [-] at the nodes."""
+        return self.linearisation.values
+
+    @property
     def sd(self) -> Array:
+        """(N, 2) standard deviations of the h [m] and Mach [-] errors."""
         return np.sqrt(np.maximum(np.einsum("qii->iq", self.covariance), 0.0))
 
     @property
@@ -233,7 +245,8 @@ class ErrorEstimate:
     def mean_error_pct(self, confidence: float, draws: int = 4000, seed: int = 0) -> Array:
         """(2,) the ``confidence`` quantile of the mean relative error [%] over the nodes,
         mean_i |dq(t_i)| / |q(t_i)|, under dq ~ N(0, covariance), by ``draws`` Monte
-        Carlo draws (relative quantile error ~1/sqrt(draws))."""
+        Carlo draws (relative quantile error ~1/sqrt(draws)). The nodes are nearly
+        uniform in time, so this estimates the time-mean error of paper Fig. 13."""
         rng = np.random.default_rng(seed)
         out = np.empty(len(ESTIMATED))
         for q in range(len(ESTIMATED)):
@@ -245,13 +258,28 @@ class ErrorEstimate:
         return out
 
 
-def estimate_error(lin: Linearisation, covariance: Array) -> ErrorEstimate:
-    """Combine sensitivities with the output errors' covariance (4, N, N) at the nodes
-    (original units squared; calibrated by the caller)."""
+def propagate_covariance(lin: Linearisation, output_covariance: Array) -> Array:
+    """(2, N, N) covariance of the h and Mach errors from the outputs' (4, N, N)."""
     n = len(lin.t)
     cov = np.zeros((len(ESTIMATED), n, n))
     for q in range(len(ESTIMATED)):
         for j in range(N_Y):
             R = lin.rows[q, :, :, j]
-            cov[q] += R @ covariance[j] @ R.T
-    return ErrorEstimate(lin.t, lin.values, 0.5 * (cov + np.swapaxes(cov, 1, 2)))
+            cov[q] += R @ output_covariance[j] @ R.T
+    return 0.5 * (cov + np.swapaxes(cov, 1, 2))
+
+
+def estimate_error(lin: Linearisation, output_covariance: Array) -> ErrorEstimate:
+    """Combine sensitivities with the output errors' covariance (4, N, N) at the nodes
+    (original units squared; calibrated by the caller)."""
+    return ErrorEstimate(lin, output_covariance, propagate_covariance(lin, output_covariance))
+
+
+def surrogate_error(
+    config: StudyConfig, bank: GPBank, trajectory: Trajectory, banks: list[GPBank]
+) -> ErrorEstimate:
+    """The error estimate of the mean ``trajectory`` flown on ``bank``: sensitivities on
+    the bank's means, output covariance of the mixture over the hyperparameter-draw
+    ``banks`` (:mod:`altraj.orchestrator.core.calibration`; none: plug-in)."""
+    lin = linearise(config, bank, trajectory, bank.output_scale)
+    return estimate_error(lin, mixture_covariance(bank, banks, lin.z))

@@ -192,16 +192,20 @@ def draw_posterior_samples(
     n_samples: int,
     seed: int | Sequence[int] = 0,
     n_features: int = DEFAULT_FEATURES,
+    banks: Sequence[GPBank] = (),
 ) -> list[PosteriorSample]:
     """``n_samples`` independent pathwise samples of a fitted bank, each with its own
     features; reproducible for a given ``seed`` (an int or a sequence of ints, e.g.
-    (study seed, iteration))."""
+    (study seed, iteration)). With ``banks`` (the bank conditioned at hyperparameter
+    draws, :mod:`altraj.orchestrator.core.calibration`) sample i is drawn from
+    ``banks[i % len(banks)]``: samples of the hyperparameter mixture."""
     if n_samples < 1 or n_features < 1:
         raise ValueError("need at least one sample and one feature")
     children = np.random.SeedSequence(seed).spawn(n_samples)
     samples = []
-    for child in children:
+    for i, child in enumerate(children):
         rng = np.random.default_rng(child)
-        prior = FourierPrior.draw(bank, n_features, rng)
-        samples.append(PosteriorSample(bank, prior, matheron_weights(bank, prior, rng)))
+        source = banks[i % len(banks)] if banks else bank
+        prior = FourierPrior.draw(source, n_features, rng)
+        samples.append(PosteriorSample(source, prior, matheron_weights(source, prior, rng)))
     return samples

@@ -7,7 +7,8 @@ when all of them hold (:class:`AllOf`). The evaluation budget is not a rule: it
 stops every study (:func:`decide`), and ``"budget"`` is the rule that never holds.
 
 Registered here: ``stagnation`` (paper Sec. 3.4, :mod:`altraj.orchestrator.core.stopping`),
-``budget``, ``band`` (docs/band.md). A new rule subclasses :class:`StopRule` and
+``budget``, ``band`` (docs/band.md) and ``error`` (the linearised error estimate,
+:mod:`altraj.orchestrator.core.error_estimate`). A new rule subclasses :class:`StopRule` and
 registers itself with ``@STOP_RULES.register("name")``; the loop needs no edit.
 """
 
@@ -92,6 +93,27 @@ class NarrowBand(StopRule):
         return (
             f"trajectory band {width:.3g} below tolerance {self.config.band_tolerance:.3g} "
             "(relative width of h and Mach)"
+        )
+
+
+@STOP_RULES.register("error")
+class ErrorBelowTolerance(StopRule):
+    """The estimated mean relative error of h and of Mach is below ``stop.error_tolerance``
+    [%] with probability ``stop.error_confidence`` (the quantile of
+    :meth:`~altraj.orchestrator.core.error_estimate.ErrorEstimate.mean_error_pct`)."""
+
+    needs_error_estimate = True
+
+    def met(self, state: LoopState) -> str | None:
+        if state.error is None:
+            return None
+        tol, confidence = self.config.error_tolerance, self.config.error_confidence
+        pct = state.error.mean_error_pct(confidence)
+        if not all(pct < tol):
+            return None
+        return (
+            f"estimated mean error of h {pct[0]:.3g} % and Mach {pct[1]:.3g} % below "
+            f"{tol:.3g} % at {confidence:.0%} confidence"
         )
 
 

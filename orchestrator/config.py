@@ -159,9 +159,9 @@ class SurrogateConfig(_Section):
         "refit", description="how the bank follows the DoE (orchestrator/core/updating.py)"
     )
     hyperparameter_draws: int = Field(
-        16,
+        32,
         ge=0,
-        description="Laplace draws of the hyperparameters for the band and the error "
+        description="importance-weighted hyperparameter draws for the band and the error "
         "estimate (orchestrator/core/calibration.py); 0: plug-in",
     )
 

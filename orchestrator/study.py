@@ -42,7 +42,11 @@ from altraj.orchestrator.core.band import (
     band_samples,
     sample_trajectories,
 )
-from altraj.orchestrator.core.calibration import conditioned_banks, fit_warnings, laplace_draws
+from altraj.orchestrator.core.calibration import (
+    HyperparameterMixture,
+    fit_warnings,
+    hyperparameter_mixture,
+)
 from altraj.orchestrator.core.doe import adapted_lhs
 from altraj.orchestrator.core.error_estimate import ErrorEstimate, surrogate_error
 from altraj.orchestrator.core.gp import GPBank
@@ -149,7 +153,7 @@ class Study:
         self.grid = np.linspace(0.0, config.integrator.t_final_s, GRID_POINTS)
         self.band: BandResult | None = None  # the last iteration's band on self.grid
         self.error: ErrorEstimate | None = None  # the last iteration's error estimate
-        self._hyper_banks: list[GPBank] = []  # the bank at hyperparameter draws
+        self._mixture: HyperparameterMixture | None = None  # hyperparameter draws
         self._fit_warnings: list[str] = []
         self._start = time.perf_counter()
         self._stop_requested = threading.Event()
@@ -361,15 +365,15 @@ class Study:
         )
 
     def _draw_hyperparameters(self, Z: NDArray[np.float64], Y: NDArray[np.float64]) -> None:
-        """The bank at ``surrogate.hyperparameter_draws`` Laplace draws (docs/band.md),
-        seeded by (study seed, iteration), when the band or the error estimate needs it."""
-        self._hyper_banks = []
+        """The bank at ``surrogate.hyperparameter_draws`` importance-weighted hyperparameter
+        draws (docs/band.md), seeded by (study seed, iteration), when the band or the
+        error estimate needs them."""
+        self._mixture = None
         draws = self.config.surrogate.hyperparameter_draws
         if draws == 0 or not (self._needs_error_estimate() or band_samples(self.config.stop)):
             return
         rng = np.random.default_rng([self.config.infill.seed, len(self.record.iterations), 7])
-        thetas = laplace_draws(self.bank, Y, draws, rng)
-        self._hyper_banks = conditioned_banks(self.bank, Z, Y, thetas)
+        self._mixture = hyperparameter_mixture(self.bank, Z, Y, draws, rng)
 
     def _estimate_error(self, traj: Trajectory, arrays: TrajectoryArrays) -> None:
         """The linearised error estimate (docs/band.md) when a rule, the strategy or
@@ -380,7 +384,7 @@ class Study:
         if not self._needs_error_estimate() or len(traj.t) < 2:
             return
         start = time.perf_counter()
-        self.error = surrogate_error(self.config, self.bank, traj, self._hyper_banks)
+        self.error = surrogate_error(self.config, self.bank, traj, self._mixture)
         pct = self.error.mean_error_pct(self.config.stop.error_confidence)
         arrays.attrs.update(
             error_alt_pct=float(pct[0]),
@@ -401,9 +405,11 @@ class Study:
             return
         start = time.perf_counter()
         seed = (self.config.infill.seed, len(self.record.iterations))
-        samples = sample_trajectories(
-            self.config, self.bank, n_samples, seed, banks=self._hyper_banks
-        )
+        banks = []
+        if self._mixture is not None:
+            rng = np.random.default_rng([*seed, 11])
+            banks = self._mixture.resample(n_samples, rng)
+        samples = sample_trajectories(self.config, self.bank, n_samples, seed, banks=banks)
         self.band = band_from_trajectories(samples, self.grid, stop.band_quantiles)
         on_steps = band_from_trajectories(samples, traj.t, stop.band_quantiles)
         arrays.band_lo, arrays.band_hi = on_steps.lo[:, :N_STORED], on_steps.hi[:, :N_STORED]
@@ -447,7 +453,7 @@ class Study:
             domain=self.domain,
             bank=self.bank,
             iteration=it.index,
-            extra={"error_estimate": self.error, "hyper_banks": self._hyper_banks},
+            extra={"error_estimate": self.error, "mixture": self._mixture},
         )
 
     def _select(self, it: IterationRecord) -> NDArray[np.float64]:

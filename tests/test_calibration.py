@@ -10,9 +10,8 @@ from scipy.spatial.distance import cdist
 from altraj.common.domain import Domain
 from altraj.orchestrator.config import SurrogateConfig
 from altraj.orchestrator.core.calibration import (
-    conditioned_banks,
     fit_warnings,
-    laplace_draws,
+    hyperparameter_mixture,
     mixture_covariance,
 )
 from altraj.orchestrator.core.gp import GPBank
@@ -42,8 +41,8 @@ def coverage(n: int, reps: int, seed: int) -> tuple[float, float]:
         bank.fit(X, Y, warm_start=False)
         mu = bank.predict_mean(Xt)
         plug.append(np.abs(Yt - mu) < Z90 * np.sqrt(bank.predict_variance(Xt)))
-        banks = conditioned_banks(bank, X, Y, laplace_draws(bank, Y, 16, rng))
-        var = np.stack([np.diag(c) for c in mixture_covariance(bank, banks, Xt)], axis=1)
+        mixture = hyperparameter_mixture(bank, X, Y, 32, rng)
+        var = np.stack([np.diag(c) for c in mixture_covariance(bank, mixture, Xt)], axis=1)
         mix.append(np.abs(Yt - mu) < Z90 * np.sqrt(var))
     return float(np.mean(plug)), float(np.mean(mix))
 

@@ -29,7 +29,7 @@ which is what the linearised error estimate and the band need.
 from __future__ import annotations
 
 import copy
-from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -47,6 +47,8 @@ Array = NDArray[np.float64]
 
 HESSIAN_STEP = 1e-4
 """Forward-difference step in log theta for the Hessian of the log marginal likelihood."""
+PROPOSAL_WIDENING = 3.0
+"""Proposal standard deviations are this multiple of the Laplace ones."""
 MAX_LOG_SD = 8.0
 """Largest posterior standard deviation of a log hyperparameter: directions the
 likelihood leaves flat spread over the whole bounds (clipped). Measured: 2.0 held 71 %,
@@ -63,16 +65,54 @@ def _standardised(bank: GPBank, y: Array) -> Array:
     return (np.asarray(y, dtype=float) - bank.output_mean) / bank.output_scale
 
 
-def laplace_draws(bank: GPBank, y: Array, n_draws: int, rng: np.random.Generator) -> Array:
-    """``n_draws`` hyperparameter draws (n_draws, 4, N_THETA) from the Laplace posterior
-    of each GP of the fitted ``bank`` (module docstring); ``y`` (n, 4) its training
-    outputs, original units."""
+@dataclass(frozen=True)
+class HyperparameterMixture:
+    """The bank conditioned at K hyperparameter draws on its training set (z, y),
+    with self-normalised importance weights (K, 4) per output (each column sums to 1)."""
+
+    banks: list[GPBank]
+    weights: Array
+    z: Array
+    y: Array
+
+    @property
+    def effective_draws(self) -> Array:
+        """(4,) effective sample size 1 / sum w^2 of each output's weights."""
+        return 1.0 / np.sum(self.weights**2, axis=0)
+
+    def resample(self, m: int, rng: np.random.Generator) -> list[GPBank]:
+        """``m`` banks conditioned on the training set, each output's hyperparameters drawn by its
+        weights (importance resampling): equally weighted draws of the mixture, for
+        sample trajectories."""
+        thetas = np.stack([b.theta for b in self.banks])  # (K, 4, N_THETA)
+        picks = np.stack(
+            [rng.choice(len(self.banks), size=m, p=self.weights[:, j]) for j in range(N_Y)],
+            axis=1,
+        )
+        chosen = thetas[picks, np.arange(N_Y)[None, :]]  # (m, 4, N_THETA)
+        return [_conditioned(self.banks[0], self.z, self.y, theta)[0] for theta in chosen]
+
+
+def _conditioned(bank: GPBank, z: Array, y: Array, theta: Array) -> tuple[GPBank, Array]:
+    """A copy of ``bank`` conditioned on (z, y) at theta (4, N_THETA), and its (4,) LML."""
+    clone = copy.copy(bank)
+    summaries = clone.condition(z, y, theta)
+    return clone, np.array([s.log_marginal_likelihood for s in summaries])
+
+
+def hyperparameter_mixture(
+    bank: GPBank, z: Array, y: Array, n_draws: int, rng: np.random.Generator
+) -> HyperparameterMixture:
+    """``n_draws`` draws from the widened Laplace proposal of each GP of the fitted
+    ``bank``, weighted by likelihood / proposal density (module docstring); (z, y) its
+    training set, original units."""
     sq_diff = squared_differences(bank.training_inputs)
     y_std = _standardised(bank, y)
     theta = bank.theta
     lo, hi = bank.bounds[:, 0], bank.bounds[:, 1]
     free = [k for k in range(N_THETA) if k != IDX_LOG_NOISE]
     draws = np.repeat(theta[None], n_draws, axis=0)
+    log_q = np.zeros((n_draws, N_Y))
     for j in range(N_Y):
         _, g0 = log_marginal_likelihood(theta[j], sq_diff, y_std[:, j], bank.kernel)
         H = np.empty((len(free), len(free)))
@@ -82,34 +122,30 @@ def laplace_draws(bank: GPBank, y: Array, n_draws: int, rng: np.random.Generator
             g = log_marginal_likelihood(shifted, sq_diff, y_std[:, j], bank.kernel)[1]
             H[:, a] = -(g[free] - g0[free]) / HESSIAN_STEP
         w, V = np.linalg.eigh(0.5 * (H + H.T))
-        w = np.maximum(w, 1.0 / MAX_LOG_SD**2)
-        root = V / np.sqrt(w)
-        step = rng.standard_normal((n_draws, len(free))) @ root.T
-        draws[:, j, free] = np.clip(theta[j, free] + step, lo[free], hi[free])
-    return draws
+        sd = np.minimum(PROPOSAL_WIDENING / np.sqrt(np.maximum(w, MAX_LOG_SD**-2)), MAX_LOG_SD)
+        u = rng.standard_normal((n_draws, len(free)))
+        draws[:, j, free] = np.clip(theta[j, free] + (u * sd) @ V.T, lo[free], hi[free])
+        log_q[:, j] = -0.5 * np.sum(u**2, axis=1)
+    banks, lml = zip(*(_conditioned(bank, z, y, t) for t in draws), strict=True)
+    log_w = np.array(lml) - log_q
+    log_w -= log_w.max(axis=0)
+    weights = np.exp(log_w)
+    return HyperparameterMixture(list(banks), weights / weights.sum(axis=0), z, y)
 
 
-def conditioned_banks(bank: GPBank, z: Array, y: Array, thetas: Array) -> list[GPBank]:
-    """Copies of ``bank`` conditioned on (z, y) at each hyperparameter draw (K, 4, N_THETA)."""
-    banks = []
-    for theta in thetas:
-        clone = copy.copy(bank)
-        clone.condition(z, y, theta)
-        banks.append(clone)
-    return banks
-
-
-def mixture_covariance(bank: GPBank, banks: Sequence[GPBank], z: Array) -> Array:
+def mixture_covariance(bank: GPBank, mixture: HyperparameterMixture | None, z: Array) -> Array:
     """(4, m, m) covariance of the mixture predictive about ``bank``'s mean at z (m, 6),
-    original units (module docstring); no draws gives the plug-in covariance."""
-    if not banks:
+    original units (module docstring); no mixture gives the plug-in covariance."""
+    if mixture is None:
         return bank.predict_covariance(z)
     mean = bank.predict_mean(z)
     out = np.zeros((N_Y, len(z), len(z)))
-    for b in banks:
+    for b, w in zip(mixture.banks, mixture.weights, strict=True):
+        if not w.any():
+            continue
         d = b.predict_mean(z) - mean
-        out += b.predict_covariance(z) + np.einsum("aj,bj->jab", d, d)
-    return out / len(banks)
+        out += w[:, None, None] * (b.predict_covariance(z) + np.einsum("aj,bj->jab", d, d))
+    return out
 
 
 def fit_warnings(bank: GPBank, y: Array) -> list[str]:

@@ -47,7 +47,7 @@ from altraj.common.atmosphere import atmosphere as standard_atmosphere
 from altraj.common.domain import N_Y
 from altraj.orchestrator.config import StudyConfig
 from altraj.orchestrator.core.aero import AeroProvider
-from altraj.orchestrator.core.calibration import mixture_covariance
+from altraj.orchestrator.core.calibration import HyperparameterMixture, mixture_covariance
 from altraj.orchestrator.core.dynamics import (
     IDX_R,
     IDX_V,
@@ -276,10 +276,13 @@ def estimate_error(lin: Linearisation, output_covariance: Array) -> ErrorEstimat
 
 
 def surrogate_error(
-    config: StudyConfig, bank: GPBank, trajectory: Trajectory, banks: list[GPBank]
+    config: StudyConfig,
+    bank: GPBank,
+    trajectory: Trajectory,
+    mixture: HyperparameterMixture | None,
 ) -> ErrorEstimate:
     """The error estimate of the mean ``trajectory`` flown on ``bank``: sensitivities on
-    the bank's means, output covariance of the mixture over the hyperparameter-draw
-    ``banks`` (:mod:`altraj.orchestrator.core.calibration`; none: plug-in)."""
+    the bank's means, output covariance of the hyperparameter ``mixture``
+    (:mod:`altraj.orchestrator.core.calibration`; None: plug-in)."""
     lin = linearise(config, bank, trajectory, bank.output_scale)
-    return estimate_error(lin, mixture_covariance(bank, banks, lin.z))
+    return estimate_error(lin, mixture_covariance(bank, mixture, lin.z))

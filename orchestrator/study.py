@@ -385,7 +385,7 @@ class Study:
             return
         start = time.perf_counter()
         self.error = surrogate_error(self.config, self.bank, traj, self._mixture)
-        pct = self.error.mean_error_pct(self.config.stop.error_confidence)
+        pct = self.error.mean_error_pct(self.config.stop.error_confidence)  # cached
         arrays.attrs.update(
             error_alt_pct=float(pct[0]),
             error_mach_pct=float(pct[1]),

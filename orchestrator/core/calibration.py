@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
 
 from altraj.common.domain import N_Y, N_Z, Y_NAMES, Z_NAMES
 from altraj.orchestrator.core.gp import (
@@ -58,7 +59,8 @@ BOUND_TOL = 1e-6
 STATIONARY_GRAD = 1.0
 """A projected log-likelihood gradient above this [nats per log unit] means the
 optimiser stopped short of a stationary point."""
-DEFAULT_DRAWS = 16
+NEGLIGIBLE_WEIGHT = 1e-3
+"""Draws below this importance weight (for every output) are left out of the covariance."""
 
 
 def _standardised(bank: GPBank, y: Array) -> Array:
@@ -105,7 +107,14 @@ def hyperparameter_mixture(
 ) -> HyperparameterMixture:
     """``n_draws`` draws from the widened Laplace proposal of each GP of the fitted
     ``bank``, weighted by likelihood / proposal density (module docstring); (z, y) its
-    training set, original units."""
+    training set, original units. BLAS is held to one thread (as the bank's fits)."""
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _mixture(bank, z, y, n_draws, rng)
+
+
+def _mixture(
+    bank: GPBank, z: Array, y: Array, n_draws: int, rng: np.random.Generator
+) -> HyperparameterMixture:
     sq_diff = squared_differences(bank.training_inputs)
     y_std = _standardised(bank, y)
     theta = bank.theta
@@ -140,7 +149,9 @@ def mixture_covariance(bank: GPBank, mixture: HyperparameterMixture | None, z: A
         return bank.predict_covariance(z)
     mean = bank.predict_mean(z)
     out = np.zeros((N_Y, len(z), len(z)))
-    for b, w in zip(mixture.banks, mixture.weights, strict=True):
+    weights = np.where(mixture.weights >= NEGLIGIBLE_WEIGHT, mixture.weights, 0.0)
+    weights /= weights.sum(axis=0)
+    for b, w in zip(mixture.banks, weights, strict=True):
         if not w.any():
             continue
         d = b.predict_mean(z) - mean

@@ -22,7 +22,7 @@ Discretisation. On nodes t_0 = 0 < ... < t_N = t_end spaced at most
 :data:`NODE_SPACING_S` apart, e is represented by its values e_k = e(z(t_k)),
 linear in between; the sensitivities S_i = d dx(t_i) / d e (5 x 4(N+1) per node)
 follow from the variational equation by one classical RK4 step per interval with A
-and B linear in between (exact for the linear ODE to O(h^2 |A'|), h / tau <= 0.25 for
+and B linear in between (exact for the linear ODE to O(h^2 |A'|), h / tau <= 0.5 for
 the fastest mode of the example ascent, the flight-path angle's tau ~ 8 s). The node
 states come from the cubic Hermite interpolant of the accepted steps (their
 derivatives f(t_k, x_k)), accurate to O(h^4): where we linearise, not what we
@@ -42,6 +42,7 @@ from itertools import pairwise
 
 import numpy as np
 from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
 
 from altraj.common.atmosphere import atmosphere as standard_atmosphere
 from altraj.common.domain import N_Y
@@ -61,10 +62,13 @@ from altraj.orchestrator.core.trajectory import Trajectory
 
 Array = NDArray[np.float64]
 
-NODE_SPACING_S = 2.0
-"""Largest spacing of the linearisation nodes [s] (module docstring)."""
-FD_TRIM_TOL_DEG = 1e-11
-"""Trim tolerance [deg] while differencing: far below the elevator shift of any step."""
+NODE_SPACING_S = 4.0
+"""Largest spacing of the linearisation nodes [s] (module docstring). On the default
+ascent 4 s and 2 s give sensitivities of the final state equal to 1e-4 (relative)."""
+FD_TRIM_TOL_DEG = 1e-9
+"""Trim tolerance [deg] while differencing: far below the elevator shift of any step
+(>= 1e-6 deg), loose enough that the warm-started Newton trim converges without a
+bracketing fallback (1e-11 sent a quarter of the trims to Brent's method)."""
 STATE_STEPS = np.array([1.0, 1e-3, 1e-7, 1e-3, 1.0])
 """Forward-difference steps of r [m], v [m/s], gamma [rad], m [kg], downrange [m]:
 ~1e-7 of each state's size on an ascent (relative truncation ~1e-6)."""
@@ -222,6 +226,9 @@ class ErrorEstimate:
     linearisation: Linearisation
     output_covariance: Array
     covariance: Array
+    _quantiles: dict[tuple[float, int, int], Array] = dataclasses.field(
+        default_factory=dict, repr=False, compare=False
+    )
 
     @property
     def t(self) -> Array:
@@ -242,20 +249,31 @@ class ErrorEstimate:
         """(N, 2) sd / |value| [-]."""
         return self.sd / np.abs(self.values)
 
-    def mean_error_pct(self, confidence: float, draws: int = 4000, seed: int = 0) -> Array:
+    def mean_error_pct(self, confidence: float, draws: int = 2000, seed: int = 0) -> Array:
         """(2,) the ``confidence`` quantile of the mean relative error [%] over the nodes,
         mean_i |dq(t_i)| / |q(t_i)|, under dq ~ N(0, covariance), by ``draws`` Monte
         Carlo draws (relative quantile error ~1/sqrt(draws)). The nodes are nearly
-        uniform in time, so this estimates the time-mean error of paper Fig. 13."""
+        uniform in time, so this estimates the time-mean error of paper Fig. 13.
+        Cached per (confidence, draws, seed)."""
+        key = (confidence, draws, seed)
+        if key in self._quantiles:
+            return self._quantiles[key].copy()
         rng = np.random.default_rng(seed)
         out = np.empty(len(ESTIMATED))
+        with threadpool_limits(limits=1, user_api="blas"):
+            self._error_quantiles(rng, draws, confidence, out)
+        self._quantiles[key] = out
+        return out.copy()
+
+    def _error_quantiles(
+        self, rng: np.random.Generator, draws: int, confidence: float, out: Array
+    ) -> None:
         for q in range(len(ESTIMATED)):
             w, V = np.linalg.eigh(self.covariance[q])
             root = V * np.sqrt(np.maximum(w, 0.0))
             dq = rng.standard_normal((draws, len(w))) @ root.T
             error = np.mean(np.abs(dq) / np.abs(self.values[:, q]), axis=1)
             out[q] = 100.0 * np.quantile(error, confidence)
-        return out
 
 
 def propagate_covariance(lin: Linearisation, output_covariance: Array) -> Array:
@@ -285,4 +303,5 @@ def surrogate_error(
     the bank's means, output covariance of the hyperparameter ``mixture``
     (:mod:`altraj.orchestrator.core.calibration`; None: plug-in)."""
     lin = linearise(config, bank, trajectory, bank.output_scale)
-    return estimate_error(lin, mixture_covariance(bank, mixture, lin.z))
+    with threadpool_limits(limits=1, user_api="blas"):
+        return estimate_error(lin, mixture_covariance(bank, mixture, lin.z))

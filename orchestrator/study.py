@@ -453,7 +453,11 @@ class Study:
             domain=self.domain,
             bank=self.bank,
             iteration=it.index,
-            extra={"error_estimate": self.error, "mixture": self._mixture},
+            extra={
+                "error_estimate": self.error,
+                "mixture": self._mixture,
+                "trajectory_status": it.trajectory.attrs.get("status"),
+            },
         )
 
     def _select(self, it: IterationRecord) -> NDArray[np.float64]:

@@ -10,9 +10,11 @@ pending points, the bank):
   workers, chosen given the jobs still in flight.
 
 Registered here: ``gp`` (the paper's GP infill), ``random`` (the paper's Random
-infill) and ``none`` (the paper's No infill: one offline adapted-LHS DoE of the
-budget's size, :attr:`InfillStrategy.offline`). A new strategy subclasses
-:class:`InfillStrategy` and registers itself with ``@STRATEGIES.register("name")``.
+infill), ``none`` (the paper's No infill: one offline adapted-LHS DoE of the
+budget's size, :attr:`InfillStrategy.offline`) and ``goal`` (the points that most
+reduce the estimated trajectory error, :mod:`altraj.orchestrator.core.goal`). A new
+strategy subclasses :class:`InfillStrategy` and registers itself with
+``@STRATEGIES.register("name")``.
 """
 
 from __future__ import annotations
@@ -26,6 +28,9 @@ from numpy.typing import NDArray
 
 from altraj.common.domain import N_Z, Domain
 from altraj.orchestrator.config import StudyConfig
+from altraj.orchestrator.core.calibration import mixture_covariance
+from altraj.orchestrator.core.error_estimate import ErrorEstimate
+from altraj.orchestrator.core.goal import MAX_POINTS, MIN_SHARE, condition_on, goal_selection
 from altraj.orchestrator.core.infill import DEDUP_TOL, select_batch, select_gp, select_random
 from altraj.orchestrator.core.registry import Registry
 
@@ -138,3 +143,60 @@ class OfflineDesign(InfillStrategy):
 
     def select_batch(self, context: InfillContext, k: int) -> Array:
         return np.empty((0, N_Z))
+
+
+@STRATEGIES.register("goal")
+class GoalInfill(InfillStrategy):
+    """Goal-oriented infill (:mod:`altraj.orchestrator.core.goal`): the nodes along the
+    surrogate trajectory whose evaluation most reduces the estimated trajectory error;
+    1 to :data:`~altraj.orchestrator.core.goal.MAX_POINTS` per synchronous iteration, or
+    ``k`` conditioned on the jobs in flight. Where there is no estimate (the trajectory
+    could not be trimmed: its error is not a small perturbation), GP infill."""
+
+    needs_error_estimate = True
+
+    def _estimate(self, context: InfillContext) -> ErrorEstimate | None:
+        estimate = context.extra.get("error_estimate")
+        if context.extra.get("trajectory_status") == "no_trim":
+            return None
+        return estimate
+
+    def _eligible(self, context: InfillContext, z: Array) -> NDArray[np.bool_]:
+        known = context.domain.to_unit(context.known)
+        if known.shape[0] == 0:
+            return np.ones(len(z), dtype=bool)
+        u = context.domain.to_unit(z)
+        distance = np.linalg.norm(u[:, None, :] - known[None, :, :], axis=-1)
+        return distance.min(axis=1) >= DEDUP_TOL
+
+    def _noise(self, context: InfillContext) -> Array:
+        return context.bank.noise_variance * context.bank.output_scale**2
+
+    def select(self, context: InfillContext) -> Array:
+        estimate = self._estimate(context)
+        if estimate is None:
+            return GpInfill(self.config).select(context)
+        z = estimate.linearisation.z
+        chosen = goal_selection(
+            estimate,
+            self._eligible(context, z),
+            MAX_POINTS,
+            self._noise(context),
+            min_share=MIN_SHARE,
+        )
+        return z[chosen]
+
+    def select_batch(self, context: InfillContext, k: int) -> Array:
+        estimate = self._estimate(context)
+        if estimate is None:
+            return super().select_batch(context, k)
+        z = estimate.linearisation.z
+        noise = self._noise(context)
+        covariance = None
+        if len(context.pending):
+            joint = mixture_covariance(
+                context.bank, context.extra.get("mixture"), np.vstack([z, context.pending])
+            )
+            covariance = condition_on(joint, len(z), noise)
+        chosen = goal_selection(estimate, self._eligible(context, z), k, noise, covariance)
+        return z[chosen]

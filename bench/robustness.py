@@ -2,7 +2,7 @@
 
 For each of ``--reps`` seeds (initial DoEs) and each strategy:
 
-* ``gp`` and ``random``: one study with ``stop.rule = "budget"`` to ``--budget``
+* ``gp``, ``goal`` and ``random``: one study with ``stop.rule = "budget"`` to ``--budget``
   exact calls; after every iteration the calls and the mean relative errors [%] of
   altitude and Mach against the reference (the ``alt_mean_pct`` / ``mach_mean_pct``
   attributes of the iteration's trajectory) form the run's curve;
@@ -40,7 +40,7 @@ from altraj.orchestrator.commands.common_args import add_config_argument, config
 from altraj.orchestrator.config import StudyConfig, parse_config
 from altraj.orchestrator.store import TrajectoryArrays
 
-CURVE_STRATEGIES = ("gp", "random", "none")
+CURVE_STRATEGIES = ("gp", "goal", "random", "none")
 STAGNATION = "gp-stagnation"
 TABLE_CALLS = (50, 75, 100, 150, 200)
 DEFAULT_CHECKPOINTS = "20,30,40,50,75,100,150,200,250"
@@ -204,7 +204,7 @@ def parse_checkpoints(text: str) -> list[int]:
 def make_tasks(reps: int, budget: int, checkpoints: list[int]) -> list[Task]:
     """Every (strategy, seed) task, the slowest kinds first so the pool ends evenly."""
     sizes = tuple(c for c in checkpoints if c <= budget)
-    order = ("none", "gp", "random", STAGNATION)
+    order = ("none", *(s for s in CURVE_STRATEGIES if s != "none"), STAGNATION)
     return [Task(s, seed, budget, sizes) for s in order for seed in range(reps)]
 
 

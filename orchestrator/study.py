@@ -194,7 +194,7 @@ class Study:
         self.band: BandResult | None = None  # the last iteration's band on self.grid
         self.error: ErrorEstimate | None = None  # the last iteration's error estimate
         self._mixture: HyperparameterMixture | None = None  # hyperparameter draws
-        self._fit_warnings: list[str] = []
+        self._fit_warnings: set[str] = set()
         self._start = time.perf_counter()
         self._stop_requested = threading.Event()
         self._abort_reason: str | None = None
@@ -384,17 +384,17 @@ class Study:
 
     def _check_fit(self, Y: NDArray[np.float64], arrays: TrajectoryArrays) -> None:
         """Hyperparameters at a bound or a fit off a stationary point: in the iteration's
-        attrs (``fit_warnings``), and, when they change, in the log and as a
-        ``fit_warning`` progress event."""
+        attrs (``fit_warnings``), and each warning the first time it occurs in this
+        process in the log and as a ``fit_warning`` progress event."""
         warnings = fit_warnings(self.bank, Y)
         if warnings:
             arrays.attrs["fit_warnings"] = "\n".join(warnings)
-        if warnings != self._fit_warnings:
-            for line in warnings:
-                log.warning("fit: %s", line)
-            if warnings:
-                self._emit("fit_warning", warnings=warnings)
-            self._fit_warnings = warnings
+        new = [line for line in warnings if line not in self._fit_warnings]
+        for line in new:
+            log.warning("fit: %s", line)
+        if new:
+            self._emit("fit_warning", warnings=new)
+            self._fit_warnings.update(new)
 
     def _needs_error_estimate(self) -> bool:
         return (

@@ -69,11 +69,11 @@ def test_robustness_bench_writes_valid_files(
     assert main([*argv, "--workers", "1", "--out", str(tmp_path)]) == 0
     assert "exact calls at stop" in capsys.readouterr().out
     robustness = load_robustness(tmp_path / "robustness.json")  # the report's schema check
-    assert list(robustness.strategies) == ["gp", "random", "none"]
+    assert list(robustness.strategies) == ["gp", "goal", "random", "none"]
     doc = json.loads((tmp_path / "robustness.json").read_text())
     assert doc["reference_exact_calls"] >= doc["reference_rhs_evaluations"] > 0
     assert doc["stagnation"]["n_runs"] == 1
-    assert {r["strategy"] for r in doc["runs"]} == {"gp", "random", "none", "gp-stagnation"}
+    assert {r["strategy"] for r in doc["runs"]} == {"gp", "goal", "random", "none", "gp-stagnation"}
     with (tmp_path / "robustness.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert rows and set(rows[0]) == {"strategy", "seed", "calls", "alt_pct", "mach_pct"}

@@ -35,7 +35,12 @@ if TYPE_CHECKING:
     from altraj.orchestrator.store import IterationRecord, TrajectoryArrays
 
 PLANES: tuple[tuple[ZVar, ZVar], ...] = ((MACH, ALTITUDE), (MACH, ALPHA))
-STRATEGY_LABELS = {"gp": "GP infill", "random": "Random infill", "none": "No infill"}
+STRATEGY_LABELS = {
+    "gp": "GP infill",
+    "goal": "Goal-oriented infill",
+    "random": "Random infill",
+    "none": "No infill",
+}
 INFILL_CMAP = "viridis"
 
 

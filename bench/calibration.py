@@ -1,15 +1,21 @@
-"""``altraj bench calibration``: is the trajectory band calibrated, and where does it stop?
+"""``altraj bench calibration``: is the trajectory error estimate calibrated, and is the
+error stop reliable?
 
-For each scenario and seed a ``gp`` study runs to its budget in-process, flying
-``--samples`` posterior-sample trajectories at every iteration (docs/band.md). At each
-iteration the exact reference trajectory, resampled on the study's common grid
-``linspace(0, t_final, 201)``, is compared with the band: the fraction of grid times
-where it lies inside [lo, hi], per state (h, Mach), against the nominal content of the
-band (upper - lower quantile, 90 %). The stops are replayed on the same iteration
-sequence (a stop rule only truncates it): the paper's stagnation rule, the band rule
-(relative width < ``stop.band_tolerance``) and both; for each, the exact calls and the
-mean relative error [%] of the mean trajectory against the reference (Fig. 13), and
-whether the largest pointwise error is below the band tolerance (the "certificate").
+For each seed a ``gp`` study of the scenario runs to ``--budget`` in-process with the
+linearised error estimate at every iteration (docs/band.md). At each iteration the
+exact reference (its dense output) is compared with the estimate at the estimate's
+nodes: the fraction of nodes where |truth - mean| <= z sd (z the two-sided normal
+quantile of ``--level``, 90 %), per variable (h, Mach). With ``--samples M`` the
+sample-trajectory band of the same iteration is scored too (on the study grid).
+
+Phases (issue 12): iterations 5 onward, split at the iteration where the paper's
+stagnation rule (replayed on the same sequence) would have stopped: "before" and
+"after" the stagnation point; "overall" is both. The stops are replayed on the same
+iteration sequence: the error rule (estimated mean error of h and Mach below
+``--tolerance`` % at ``--confidence``) and stagnation; for each the calls and the true
+mean errors [%] there, and for the error rule the fraction of studies whose true
+error is below the tolerance (its reliability). Cost: the estimate's wall time per
+iteration against the mean surrogate trajectory's.
 """
 
 from __future__ import annotations
@@ -17,116 +23,109 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.stats import norm
 
 from altraj.bench.timing import machine
-from altraj.common.domain import IDX_H, IDX_MACH
+from altraj.orchestrator.commands.common_args import (
+    add_config_argument,
+    config_from_args,
+    print_json,
+)
 from altraj.orchestrator.config import StudyConfig, parse_config
-from altraj.orchestrator.core.metrics import resample_held
+from altraj.orchestrator.core.metrics import flight_values
 from altraj.orchestrator.evaluator import LocalEvaluator
-from altraj.orchestrator.reference import compute_reference, exact_model
-from altraj.orchestrator.scenarios import load_scenario, scenario_names
+from altraj.orchestrator.reference import compute_reference, dense_of, exact_model
 from altraj.orchestrator.store import TrajectoryArrays
 from altraj.orchestrator.study import Study
 
-SCENARIOS: dict[str, dict[str, Any]] = {
-    "default": {},
-    # A second ascent: higher, faster start, another pitch and fuel schedule, 80 s,
-    # with a prior corridor drawn for it.
-    "short": {
-        "initial": {"altitude_m": 24_000.0, "mach": 5.5, "gamma_deg": 1.0},
-        "control": {
-            "pitch_times_s": [0.0, 20.0, 50.0, 80.0],
-            "pitch_deg": [4.5, 6.0, 5.0, 5.0],
-            "far_times_s": [0.0, 25.0, 55.0, 80.0],
-            "far": [0.022, 0.03, 0.016, 0.02],
-        },
-        "integrator": {"t_final_s": 80.0},
-        "prior": {
-            "times_s": [0.0, 80.0],
-            "altitude_m": [24_000.0, 30_000.0],
-            "mach": [5.5, 7.5],
-        },
-    },
-}
-VARIABLES = ("h", "mach")
+FIRST_PHASE_ITERATION = 5
+VARIABLES = ("alt", "mach")
 
 
 @dataclass
 class IterationRow:
-    """One iteration of one study: calls, stagnation change, band width, coverage of the
-    reference per state [-], mean errors [%] and the max pointwise relative error [-]."""
+    """One iteration: calls, stagnation change, estimated and true mean errors [%],
+    coverage of the linearised band per variable [-] (and of the sample band), and the
+    wall times [s] of the mean trajectory and of the estimate."""
 
     n_calls: int
-    change: float
-    band_width: float
+    change: float | None  # None while the stagnation window fills (infinite change)
+    estimated_pct: list[float]
+    true_pct: list[float]
     coverage: list[float]
-    error_pct: list[float]
-    max_error: float
+    band_coverage: list[float] | None
+    trajectory_s: float
+    error_s: float
+    band_s: float | None
 
 
 @dataclass
 class StudyRows:
-    scenario: str
     seed: int
     wall_s: float = 0.0
     rows: list[IterationRow] = field(default_factory=list)
 
 
-def scenario_config(name: str, seed: int, samples: int, budget: int) -> StudyConfig:
-    """A scenario of this benchmark, or a shipped one (``altraj scenarios``), with the
-    seed, band samples and budget rule of this benchmark."""
-    if name in SCENARIOS:
-        data = json.loads(json.dumps(SCENARIOS[name]))
-    else:
-        data = load_scenario(name).model_dump(mode="json")
-    data.setdefault("infill", {})["seed"] = seed
-    data["stop"] = {"rule": "budget", "budget": budget, "band_samples": samples}
-    return parse_config(data, f"scenario {name}")
+def study_config(base: StudyConfig, seed: int, args: argparse.Namespace) -> StudyConfig:
+    data = base.model_dump(mode="json")
+    data["infill"].update(strategy="gp", seed=seed, mode="sync")
+    data["stop"].update(
+        rule="budget",
+        budget=args.budget,
+        band_samples=args.samples,
+        error_estimate=True,
+        error_tolerance=args.tolerance,
+        error_confidence=args.confidence,
+    )
+    return parse_config(data, "calibration study")
 
 
 def run_study(
-    name: str, seed: int, samples: int, budget: int, reference: TrajectoryArrays
+    config: StudyConfig, seed: int, reference: TrajectoryArrays, level: float
 ) -> StudyRows:
-    """One study to its budget; the band of every iteration scored against the reference."""
-    cfg = scenario_config(name, seed, samples, budget)
-    result = StudyRows(name, seed)
+    """One study to its budget, each iteration's estimate scored against the reference."""
+    truth = dense_of(reference)
+    z = float(norm.ppf(0.5 + level / 2))
+    result = StudyRows(seed)
     holder: dict[str, Study] = {}
-    ref_grid: list[np.ndarray] = []
 
     def on_progress(event: dict[str, Any]) -> None:
         if event["event"] != "iteration":
             return
         study = holder["study"]
-        band, it = study.band, study.record.iterations[-1]
-        if not ref_grid:
-            cols = [IDX_H, IDX_MACH]
-            ref_grid.append(resample_held(study.grid, reference.t, reference.z[:, cols]))
-        ref = ref_grid[0]
-        assert band is not None
-        mean = resample_held(study.grid, it.trajectory.t, it.trajectory.z[:, [IDX_H, IDX_MACH]])
+        it, estimate = study.record.iterations[-1], study.error
         attrs = it.trajectory.attrs
+        if estimate is None:
+            return
+        true_values = flight_values(truth(estimate.t))
+        inside = np.abs(true_values - estimate.values) <= z * estimate.sd
+        band_cov = None
+        if study.band is not None:
+            band_cov = study.band.contains(flight_values(truth(study.grid))).mean(axis=0)
+            band_cov = band_cov.tolist()
         result.rows.append(
             IterationRow(
                 n_calls=it.n_calls,
-                change=float(it.change),
-                band_width=band.relative_width,
-                coverage=band.contains(ref).mean(axis=0).tolist(),
-                error_pct=[float(attrs["alt_mean_pct"]), float(attrs["mach_mean_pct"])],
-                max_error=float(np.max(np.abs(mean - ref) / np.abs(ref))),
+                change=None if np.isinf(it.change) else float(it.change),
+                estimated_pct=[float(attrs["error_alt_pct"]), float(attrs["error_mach_pct"])],
+                true_pct=[float(attrs["alt_mean_pct"]), float(attrs["mach_mean_pct"])],
+                coverage=inside.mean(axis=0).tolist(),
+                band_coverage=band_cov,
+                trajectory_s=float(it.trajectory_s),
+                error_s=float(attrs["error_s"]),
+                band_s=attrs.get("band_s"),
             )
         )
 
     start = time.perf_counter()
+    model = exact_model(config)
     study = Study(
-        cfg,
-        LocalEvaluator(exact_model(cfg).evaluate_point),
-        reference=reference,
-        on_progress=on_progress,
+        config, LocalEvaluator(model.evaluate_point), reference=reference, on_progress=on_progress
     )
     holder["study"] = study
     study.run()
@@ -134,147 +133,158 @@ def run_study(
     return result
 
 
-def first_stop(rows: list[IterationRow], rule: str, cfg: StudyConfig) -> int | None:
-    """Index of the iteration at which ``rule`` would have stopped, None if never."""
-    stop, below = cfg.stop, 0
+def stagnation_index(rows: list[IterationRow], config: StudyConfig) -> int | None:
+    """Iteration at which the paper's stagnation rule would have stopped (None: never)."""
+    below = 0
     for k, row in enumerate(rows):
-        below = below + 1 if row.change < stop.tolerance else 0
-        stagnated = below >= stop.patience
-        narrow = row.band_width < stop.band_tolerance
-        if {"stagnation": stagnated, "band": narrow, "band+stagnation": narrow and stagnated}[rule]:
+        quiet = row.change is not None and row.change < config.stop.tolerance
+        below = below + 1 if quiet else 0
+        if below >= config.stop.patience:
             return k
     return None
 
 
-def summarise(studies: list[StudyRows], samples: int, budget: int) -> dict[str, Any]:
-    """Coverage and the stops, per scenario (JSON-able)."""
-    out: dict[str, Any] = {}
-    for name in dict.fromkeys(s.scenario for s in studies):
-        group = [s for s in studies if s.scenario == name]
-        cfg = scenario_config(name, 0, samples, budget)
-        coverage = np.array([r.coverage for s in group for r in s.rows])
-        late = np.array([r.coverage for s in group for r in s.rows[len(s.rows) // 2 :]])
-        stops: dict[str, list[dict[str, Any]]] = {}
-        for rule in ("stagnation", "band", "band+stagnation"):
-            stops[rule] = []
-            for s in group:
-                k = first_stop(s.rows, rule, cfg)
-                row = None if k is None else s.rows[k]
-                stops[rule].append(
-                    {"seed": s.seed, "iteration": k}
-                    | (
-                        {}
-                        if row is None
-                        else {
-                            "calls": row.n_calls,
-                            "alt_pct": row.error_pct[0],
-                            "mach_pct": row.error_pct[1],
-                            "max_error": row.max_error,
-                            "band_width": row.band_width,
-                            "coverage": row.coverage,
-                        }
-                    )
-                )
-        out[name] = {
-            "nominal": cfg.stop.band_quantiles[1] - cfg.stop.band_quantiles[0],
-            "band_tolerance": cfg.stop.band_tolerance,
-            "iterations": len(coverage),
-            "coverage_all": coverage.mean(axis=0).tolist(),
-            "coverage_second_half": late.mean(axis=0).tolist(),
-            "stops": stops,
-            "wall_s": sum(s.wall_s for s in group),
-            "studies": [
-                {"seed": s.seed, "wall_s": s.wall_s, "rows": [r.__dict__ for r in s.rows]}
-                for s in group
-            ],
-        }
-    return out
+def error_stop_index(rows: list[IterationRow], tolerance: float) -> int | None:
+    """First iteration whose estimated mean errors are both below ``tolerance`` [%]."""
+    for k, row in enumerate(rows):
+        if max(row.estimated_pct) < tolerance:
+            return k
+    return None
 
 
-def _median(values: list[float]) -> str:
-    return f"{np.median(values):.4g}" if values else "-"
+def _coverage(rows: list[IterationRow], attr: str = "coverage") -> dict[str, Any]:
+    values = [getattr(r, attr) for r in rows if getattr(r, attr) is not None]
+    if not values:
+        return {"alt": None, "mach": None, "iterations": 0}
+    mean = np.mean(values, axis=0)
+    return {"alt": float(mean[0]), "mach": float(mean[1]), "iterations": len(values)}
+
+
+def summarise(studies: list[StudyRows], config: StudyConfig, level: float) -> dict[str, Any]:
+    """Coverage overall and per phase, the replayed stops and the cost (JSON-able)."""
+    phases: dict[str, list[IterationRow]] = {"before_stagnation": [], "after_stagnation": []}
+    error_stops, stagnation_stops = [], []
+    tol = config.stop.error_tolerance
+    for s in studies:
+        k_stag = stagnation_index(s.rows, config)
+        for k, row in enumerate(s.rows[FIRST_PHASE_ITERATION:], FIRST_PHASE_ITERATION):
+            after = k_stag is not None and k >= k_stag
+            phases["after_stagnation" if after else "before_stagnation"].append(row)
+        replays = ((error_stop_index(s.rows, tol), error_stops), (k_stag, stagnation_stops))
+        for index, out in replays:
+            row = None if index is None else s.rows[index]
+            out.append(
+                {"seed": s.seed, "iteration": index}
+                | ({} if row is None else {"calls": row.n_calls, "true_pct": row.true_pct})
+            )
+    overall = phases["before_stagnation"] + phases["after_stagnation"]
+    reached = [x for x in error_stops if x["iteration"] is not None]
+    rows = [r for s in studies for r in s.rows]
+    ratio = [r.error_s / r.trajectory_s for r in rows if r.trajectory_s > 0]
+    band_ratio = [r.band_s / r.trajectory_s for r in rows if r.band_s and r.trajectory_s > 0]
+    return {
+        "nominal": level,
+        "coverage": _coverage(overall) | {p: _coverage(v) for p, v in phases.items()},
+        "coverage_all_iterations": _coverage(rows),
+        "sample_band_coverage": _coverage(overall, "band_coverage")
+        | {p: _coverage(v, "band_coverage") for p, v in phases.items()},
+        "error_stop": {
+            "tolerance_pct": tol,
+            "confidence": config.stop.error_confidence,
+            "reached": len(reached),
+            "studies": len(error_stops),
+            "reliability": (
+                float(np.mean([max(x["true_pct"]) < tol for x in reached])) if reached else None
+            ),
+            "stops": error_stops,
+        },
+        "stagnation_stop": {"stops": stagnation_stops},
+        "cost": {
+            "estimate_over_trajectory_median": float(np.median(ratio)) if ratio else None,
+            "band_over_trajectory_median": float(np.median(band_ratio)) if band_ratio else None,
+            "trajectory_s_median": float(np.median([r.trajectory_s for r in rows])),
+            "error_s_median": float(np.median([r.error_s for r in rows])),
+        },
+    }
+
+
+def _fmt(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1%}"
 
 
 def markdown(summary: dict[str, Any]) -> str:
-    """The coverage and stop tables."""
+    """Coverage per phase, the error stop against stagnation, and the cost."""
+    cov = summary["coverage"]
     lines = [
-        "| scenario | iterations | nominal | coverage h (all / 2nd half) "
-        "| coverage Mach (all / 2nd half) |",
+        "| phase | iterations | nominal | coverage h | coverage Mach |",
         "|---|---|---|---|---|",
     ]
-    for name, s in summary.items():
-        (ch, cm), (lh, lm) = s["coverage_all"], s["coverage_second_half"]
+    for phase in ("before_stagnation", "after_stagnation"):
+        c = cov[phase]
         lines.append(
-            f"| {name} | {s['iterations']} | {s['nominal']:.0%} | {ch:.1%} / {lh:.1%} "
-            f"| {cm:.1%} / {lm:.1%} |"
+            f"| {phase} | {c['iterations']} | {summary['nominal']:.0%} | {_fmt(c['alt'])} "
+            f"| {_fmt(c['mach'])} |"
         )
+    lines.append(
+        f"| overall (it. >= {FIRST_PHASE_ITERATION}) | {cov['iterations']} "
+        f"| {summary['nominal']:.0%} | {_fmt(cov['alt'])} | {_fmt(cov['mach'])} |"
+    )
+    stop = summary["error_stop"]
+    lines += ["", "| stop | seed | calls | true error h / Mach [%] |", "|---|---|---|---|"]
+    stagnation = summary["stagnation_stop"]["stops"]
+    for name, stops in (("error", stop["stops"]), ("stagnation", stagnation)):
+        for x in stops:
+            err = "-" if "true_pct" not in x else " / ".join(f"{v:.2g}" for v in x["true_pct"])
+            lines.append(f"| {name} | {x['seed']} | {x.get('calls', '-')} | {err} |")
+    reliability = stop["reliability"]
     lines += [
         "",
-        "| scenario | stop rule | reached | calls (median, per seed) | alt err % (median) "
-        "| Mach err % (median) | max pointwise err < tol |",
-        "|---|---|---|---|---|---|---|",
+        f"error stop at {stop['tolerance_pct']:g} % ({stop['confidence']:.0%} confidence): "
+        f"reached in {stop['reached']}/{stop['studies']}, true error below the tolerance in "
+        f"{_fmt(reliability)} of those; estimate cost "
+        f"{summary['cost']['estimate_over_trajectory_median']:.2f}x the mean trajectory",
     ]
-    for name, s in summary.items():
-        for rule, stops in s["stops"].items():
-            hit = [x for x in stops if x["iteration"] is not None]
-            calls = ", ".join(str(x.get("calls", "-")) for x in stops)
-            certified = sum(x["max_error"] < s["band_tolerance"] for x in hit)
-            lines.append(
-                f"| {name} | {rule} | {len(hit)}/{len(stops)} "
-                f"| {_median([x['calls'] for x in hit])} ({calls}) "
-                f"| {_median([x['alt_pct'] for x in hit])} "
-                f"| {_median([x['mach_pct'] for x in hit])} | {certified}/{len(hit)} |"
-            )
     return "\n".join(lines)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--seeds", type=int, default=5, help="initial DoEs per scenario")
-    parser.add_argument("--first-seed", type=int, default=0, help="seeds first..first+seeds-1")
-    parser.add_argument(
-        "--scenarios",
-        default="default,short",
-        help=f"comma-separated, of {sorted(SCENARIOS)} or the shipped ones (altraj scenarios)",
-    )
-    parser.add_argument("--samples", type=int, default=16, help="sample trajectories M")
-    parser.add_argument("--budget", type=int, default=100, help="exact calls per study")
-    parser.add_argument("--out", type=Path, default=None, help="write the results as JSON")
-    parser.add_argument(
-        "--merge",
-        type=Path,
-        nargs="+",
-        default=None,
-        help="no run: summarise JSON files of earlier runs (e.g. one per seed, in parallel)",
-    )
-
-
-def load_studies(paths: list[Path]) -> list[StudyRows]:
-    """The per-study rows of JSON files written with ``--out``."""
-    studies = []
-    for path in paths:
-        for name, scenario in json.loads(path.read_text())["scenarios"].items():
-            for s in scenario["studies"]:
-                rows = [IterationRow(**r) for r in s["rows"]]
-                studies.append(StudyRows(name, s["seed"], s.get("wall_s", 0.0), rows))
-    return studies
+    add_config_argument(parser)
+    parser.add_argument("--seeds", type=int, default=5, help="initial DoEs (seeds 0..N-1)")
+    parser.add_argument("--first-seed", type=int, default=0, help="first seed")
+    parser.add_argument("--budget", type=int, default=80, help="exact calls per study")
+    parser.add_argument("--samples", type=int, default=0, help="also score M sample trajectories")
+    parser.add_argument("--level", type=float, default=0.9, help="nominal content of the band")
+    parser.add_argument("--tolerance", type=float, default=0.01, help="error stop tolerance [%%]")
+    parser.add_argument("--confidence", type=float, default=0.9, help="error stop confidence")
+    parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
 
 
 def run(args: argparse.Namespace) -> int:
-    names = [n.strip() for n in args.scenarios.split(",") if n.strip()]
-    unknown = [n for n in names if n not in SCENARIOS and n not in scenario_names()]
-    if unknown:
-        raise SystemExit(f"unknown scenario(s) {unknown}; known: {sorted(SCENARIOS)}")
-    studies = [] if args.merge is None else load_studies(args.merge)
-    for name in names if args.merge is None else []:
-        reference = compute_reference(scenario_config(name, 0, args.samples, args.budget))
-        for seed in range(args.first_seed, args.first_seed + args.seeds):
-            rows = run_study(name, seed, args.samples, args.budget, reference.trajectory)
-            print(f"{name} seed {seed}: {len(rows.rows)} iterations, {rows.wall_s:.0f} s")
-            studies.append(rows)
-    summary = summarise(studies, args.samples, args.budget)
-    print(markdown(summary))
+    base = config_from_args(args)
+    config = study_config(base, args.first_seed, args)
+    reference = compute_reference(config).trajectory
+    studies = []
+    for seed in range(args.first_seed, args.first_seed + args.seeds):
+        rows = run_study(study_config(base, seed, args), seed, reference, args.level)
+        if not args.json:
+            print(f"seed {seed}: {len(rows.rows)} iterations, {rows.wall_s:.0f} s", flush=True)
+        studies.append(rows)
+    summary = summarise(studies, config, args.level)
+    payload = {
+        "machine": machine(),
+        "scenario": getattr(args, "scenario", None) or getattr(args, "config", None) or "default",
+        "seeds": args.seeds,
+        **summary,
+        "studies": [
+            {"seed": s.seed, "wall_s": s.wall_s, "rows": [asdict(r) for r in s.rows]}
+            for s in studies
+        ],
+    }
     if args.out is not None:
-        payload = {"machine": machine(), "args": {k: str(v) for k, v in vars(args).items()}}
-        payload["scenarios"] = summary
-        args.out.write_text(json.dumps(payload, indent=1, default=float))
+        args.out.write_text(json.dumps(payload, indent=1))
+    if args.json:
+        print_json(payload)
+    else:
+        print(markdown(summary))
     return 0

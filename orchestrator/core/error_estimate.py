@@ -24,10 +24,9 @@ linear in between; the sensitivities S_i = d dx(t_i) / d e (5 x 4(N+1) per node)
 follow from the variational equation by one classical RK4 step per interval with A
 and B linear in between (exact for the linear ODE to O(h^2 |A'|), h / tau <= 0.5 for
 the fastest mode of the example ascent, the flight-path angle's tau ~ 8 s). The node
-states come from the cubic Hermite interpolant of the accepted steps (their
-derivatives f(t_k, x_k)), accurate to O(h^4): where we linearise, not what we
-report. Then dx(t_i) = S_i e, and with C_j the posterior covariance of output j at
-the node inputs,
+states come from the trajectory's dense output (Dormand-Prince quartic), or from
+the cubic Hermite interpolant of the accepted steps when it kept none. Then
+dx(t_i) = S_i e, and with C_j the posterior covariance of output j at the node inputs,
 
     Cov(dq(t_i), dq(t_l)) = sum_j R_q,j[i] C_j R_q,j[l]^T
 
@@ -149,9 +148,12 @@ def linearise(
     t_steps, x_steps = trajectory.t, trajectory.states
     if len(t_steps) < 2:
         raise ValueError("a trajectory of one point has no sensitivities")
-    f_steps = np.array([dynamics.rhs(t, x)[0] for t, x in zip(t_steps, x_steps, strict=True)])
     nodes = _nodes(t_steps, spacing)
-    x_nodes = _hermite(t_steps, x_steps, f_steps, nodes)
+    if trajectory.dense is not None:
+        x_nodes = trajectory.dense(nodes)
+    else:
+        f_steps = np.array([dynamics.rhs(t, x)[0] for t, x in zip(t_steps, x_steps, strict=True)])
+        x_nodes = _hermite(t_steps, x_steps, f_steps, nodes)
     n = len(nodes)
     A = np.empty((n, N_STATE, N_STATE))
     B = np.empty((n, N_STATE, N_Y))

@@ -79,3 +79,24 @@ def test_covariance_of_the_estimate_matches_monte_carlo(case):
     assert np.allclose(dh.std(axis=1), estimate.sd[:, 0], rtol=0.08, atol=1e-9 * estimate.sd.max())
     pct = estimate.mean_error_pct(0.5, draws=4000)
     assert pct.shape == (2,) and np.all(pct > 0)
+
+
+def test_error_rule_stops_when_the_estimated_error_quantile_is_below_tolerance(case):
+    from altraj.orchestrator.config import StopConfig
+    from altraj.orchestrator.core.stop_rules import LoopState, decide, make_stop_rule
+    from altraj.orchestrator.core.stopping import StagnationMonitor
+
+    _, _, lin = case
+    n = len(lin.t)
+    config = StopConfig(rule="error", error_tolerance=0.01, error_confidence=0.9, budget=99)
+    rule = make_stop_rule(config)
+    assert rule.needs_error_estimate
+    monitor = StagnationMonitor.from_config(config)
+    shape = np.stack([np.eye(n) * s**2 for s in SCALE])
+    for factor, stops in ((1e-12, True), (1e-4, False)):
+        estimate = estimate_error(lin, factor * shape)
+        pct = estimate.mean_error_pct(0.9)
+        assert bool(max(pct) < 0.01) is stops, pct
+        decision = decide(rule, LoopState(monitor, 30, None, estimate), config)
+        assert (decision.reason == "error") is stops
+    assert not decide(rule, LoopState(monitor, 30, None, None), config).stop

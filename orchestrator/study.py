@@ -21,6 +21,7 @@ every idle worker busy with batch points conditioned on the ones in flight).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import threading
@@ -34,6 +35,7 @@ from numpy.typing import NDArray
 
 from altraj.common.domain import IDX_DELTA
 from altraj.common.errors import UserError
+from altraj.orchestrator import provenance
 from altraj.orchestrator.config import StudyConfig
 from altraj.orchestrator.core.band import (
     N_STORED,
@@ -48,8 +50,15 @@ from altraj.orchestrator.core.calibration import (
     hyperparameter_mixture,
 )
 from altraj.orchestrator.core.doe import adapted_lhs
+from altraj.orchestrator.core.dynamics import TrimmedDynamics
 from altraj.orchestrator.core.error_estimate import ErrorEstimate, surrogate_error
+from altraj.orchestrator.core.forecast import predicted_stop_calls
 from altraj.orchestrator.core.gp import GPBank
+from altraj.orchestrator.core.infill import (
+    dedup_tolerance,
+    select_farthest,
+    trajectory_candidates,
+)
 from altraj.orchestrator.core.metrics import (
     AccuracyMetric,
     calls_to_accuracy,
@@ -60,7 +69,8 @@ from altraj.orchestrator.core.stop_rules import LoopState, decide, make_stop_rul
 from altraj.orchestrator.core.stopping import StagnationMonitor, StopDecision
 from altraj.orchestrator.core.strategies import STRATEGIES, InfillContext
 from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
-from altraj.orchestrator.core.updating import UPDATE_POLICIES
+from altraj.orchestrator.core.trim import TrimError
+from altraj.orchestrator.core.updating import UPDATE_POLICIES, UpdatePolicy
 from altraj.orchestrator.evaluator import EvaluationResult, Evaluator
 from altraj.orchestrator.store import (
     DoeRow,
@@ -180,16 +190,9 @@ class Study:
             self.metric = metric_of(reference, config)
         self.on_progress = on_progress or (lambda event: None)
         self.domain = config.domain.to_domain()
-        self.bank = GPBank(self.domain, config.surrogate, seed=config.infill.seed)
         self.strategy = STRATEGIES.get(config.infill.strategy)(config)
         self.stop_rule = make_stop_rule(config.stop)
-        self.updater = UPDATE_POLICIES.get(config.surrogate.update_policy)(config.surrogate)
-        state = self.record.extra.get("stagnation")
-        self.monitor = (
-            StagnationMonitor.from_state(state)
-            if state
-            else StagnationMonitor.from_config(config.stop)
-        )
+        self._restore_loop_state(self.record.extra)  # sets monitor, updater, bank
         self.grid = np.linspace(0.0, config.integrator.t_final_s, GRID_POINTS)
         self.band: BandResult | None = None  # the last iteration's band on self.grid
         self.error: ErrorEstimate | None = None  # the last iteration's error estimate
@@ -243,7 +246,46 @@ class Study:
             "trajectory_change": None if last is None or np.isinf(last.change) else last.change,
             "max_std": None if last is None else last.max_std.tolist(),
             "stop_reason": self.record.stop_reason or None,
+            "predicted_stop": self._predicted_stop(),
+            "vehicle": self.config.vehicle.to_vehicle().configurable(),  # docs/protocol.md
         }
+
+    # -- resume -------------------------------------------------------------------------
+    def _loop_state(self) -> dict[str, Any]:
+        """What the next iteration starts from besides the DoE (JSON-able): the stop
+        rule's memory, the GP bank's hyperparameters and fit counter, the update
+        policy's counters."""
+        return {
+            "stagnation": self.monitor.state_dict(),
+            "surrogate": self.bank.state_dict(),
+            "update_policy": self.updater.state_dict(),
+        }
+
+    def _restore_loop_state(self, state: dict[str, Any]) -> None:
+        """Set the monitor, the GP bank and the update policy from a :meth:`_loop_state`
+        (fresh ones when empty), so a resumed study decides as one never stopped."""
+        stagnation = state.get("stagnation")
+        self.monitor = (
+            StagnationMonitor.from_state(stagnation)
+            if stagnation
+            else StagnationMonitor.from_config(self.config.stop)
+        )
+        self.bank = GPBank(self.domain, self.config.surrogate, seed=self.config.infill.seed)
+        self.bank.load_state(state.get("surrogate") or {}, *self.record.ok_arrays())
+        self.updater: UpdatePolicy = UPDATE_POLICIES.get(self.config.surrogate.update_policy)(
+            self.config.surrogate
+        )
+        self.updater.load_state(state.get("update_policy") or {})
+
+    def _reopen_last_iteration(self) -> None:
+        """A study reopened after a stop on request or on its budget redoes its last
+        iteration when that one selected nothing (it was the stop): from the state it
+        started from, so the design continues as if the study had never stopped."""
+        before = self.record.extra.get("before_iteration")
+        if before and self.record.iterations and not self.record.iterations[-1].selected_job_ids:
+            self.record.iterations.pop()
+            self._last = self.record.iterations[-1] if self.record.iterations else None
+            self._restore_loop_state(before)
 
     # -- bookkeeping --------------------------------------------------------------------
     @property
@@ -262,22 +304,24 @@ class Study:
         prefix while the journal already holds (and the dispatcher may still run)
         ``<prefix>-00``...; reusing one would mix two points under one id.
         """
-        ids: list[str] = []
+        jobs: list[tuple[str, NDArray[np.float64], int]] = []
         taken = self.record.finished_ids | set(self._pending_items())
         k = 0
         for z in np.atleast_2d(points):
             while (job_id := f"{prefix}-{k:02d}") in taken:
                 k += 1
             k += 1
-            self._journal_submitted(job_id, z, iteration)
-            ids.append(job_id)
-        return ids
+            jobs.append((job_id, z, iteration))
+        self._journal_submitted(jobs)
+        return [job_id for job_id, _, _ in jobs]
 
-    def _journal_submitted(self, job_id: str, z: NDArray[np.float64], iteration: int) -> None:
+    def _journal_submitted(self, jobs: list[tuple[str, NDArray[np.float64], int]]) -> None:
+        """Journal (job id, z, iteration) as submitted, all with one fsync."""
         if self.store is not None:
-            self.store.submitted(job_id, z, iteration)
+            self.store.submitted_many(jobs)
         else:
-            self.record.pending[job_id] = (np.asarray(z, float), iteration)
+            for job_id, z, iteration in jobs:
+                self.record.pending[job_id] = (np.asarray(z, float), iteration)
 
     def _send(self, ids: list[str]) -> None:
         for job_id in ids:
@@ -285,27 +329,21 @@ class Study:
 
     def record_result(self, result: EvaluationResult) -> None:
         """Record a finished job (idempotent by job id; durable before it returns)."""
-        _, iteration = self.record.pending.get(result.job_id, (result.z, -1))
-        row = DoeRow(
-            job_id=result.job_id,
-            z=np.asarray(result.z, float),
-            y=None if result.y is None else np.asarray(result.y, float),
-            iteration=iteration,
-            attempt=result.attempt,
-            worker=result.worker,
-            wall_s=result.wall_s,
-            failure_class=str(result.failure_class or ""),
-            message=result.message,
-            log_tail=result.log_tail,
-        )
+        self.record_results([result])
+
+    def record_results(self, results: list[EvaluationResult]) -> None:
+        """Record finished jobs that arrived together with one journal fsync (group
+        commit; idempotent by job id; durable before it returns)."""
+        rows = [self._doe_row(result) for result in results]
         if self.store is not None:
-            new = self.store.finished(row)
-        elif row.job_id not in self.record.finished_ids:
-            self.record.doe.append(row)
-            self.record.pending.pop(row.job_id, None)
-            new = [row]
+            new = self.store.finished(*rows)
         else:
             new = []
+            for row in rows:
+                if row.job_id not in self.record.finished_ids:
+                    self.record.doe.append(row)
+                    self.record.pending.pop(row.job_id, None)
+                    new.append(row)
         for r in new:
             if not r.ok and self._failure_action(r.failure_class) == "abort":
                 self.abort(
@@ -321,12 +359,26 @@ class Study:
                 log_tail=r.log_tail[-2000:],
             )
 
+    def _doe_row(self, result: EvaluationResult) -> DoeRow:
+        _, iteration = self.record.pending.get(result.job_id, (result.z, -1))
+        return DoeRow(
+            job_id=result.job_id,
+            z=np.asarray(result.z, float),
+            y=None if result.y is None else np.asarray(result.y, float),
+            iteration=iteration,
+            attempt=result.attempt,
+            worker=result.worker,
+            wall_s=result.wall_s,
+            failure_class=str(result.failure_class or ""),
+            message=result.message,
+            log_tail=result.log_tail,
+        )
+
     def _collect_all(self) -> None:
         """Wait until every submitted job has returned (the synchronous iteration)."""
         while self.evaluator.pending():
             self._check_abort()
-            for result in self.evaluator.results(timeout=1.0):
-                self.record_result(result)
+            self.record_results(self.evaluator.results(timeout=1.0))
         self._check_abort()
 
     # -- the steps ----------------------------------------------------------------------
@@ -344,9 +396,13 @@ class Study:
         if not self.record.iterations:
             points = adapted_lhs(n, self.config.prior, self.domain, self.config.infill.seed)
             taken = self.record.finished_ids | set(self._pending_items())
-            for k, z in enumerate(points):
-                if (job_id := f"{prefix}-{k:02d}") not in taken:
-                    self._journal_submitted(job_id, z, iteration=0)
+            self._journal_submitted(
+                [
+                    (job_id, z, 0)
+                    for k, z in enumerate(points)
+                    if (job_id := f"{prefix}-{k:02d}") not in taken
+                ]
+            )
             if self.store is not None:
                 self.store.flush()
         self._resubmit_pending()
@@ -354,6 +410,7 @@ class Study:
 
     def _fit_and_fly(self) -> IterationRecord:
         Z, Y = self.record.ok_arrays()
+        self.record.extra["before_iteration"] = self._loop_state()
         t0 = time.perf_counter()
         self.updater.update(self.bank, Z, Y)
         t1 = time.perf_counter()
@@ -366,7 +423,8 @@ class Study:
         self._estimate_error(traj, arrays)
         self._fly_band(traj, arrays)
         change = self.monitor.update(flight_values(traj.states_at(self.grid)))
-        self.record.extra["stagnation"] = self.monitor.state_dict()
+        arrays.attrs["reoptimised"] = self.updater.reoptimised
+        self.record.extra.update(self._loop_state())
         it = IterationRecord(
             index=len(self.record.iterations),
             trajectory=arrays,
@@ -469,21 +527,65 @@ class Study:
         z[bad, IDX_DELTA] = float(np.mean(self.config.domain.delta_deg))
         return dataclasses.replace(traj, z=z)
 
-    def _candidates(self, it: IterationRecord) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Where infill may go: the accepted steps of the surrogate trajectory, plus, when
-        the surrogate found no trim, the failing flight condition at elevator settings
-        across the whole range: the exact Cm there is what the GP lacks to trim (the
-        paper is silent; without this a study whose surrogate cannot trim at t = 0
-        would have a single, already known, candidate). Returns (z (m,6), variance (m,4))."""
-        z_k, variance = it.trajectory.z, it.trajectory.std**2
-        if it.trajectory.attrs.get("status") != "no_trim":
-            return z_k, variance
-        sweep = np.repeat(z_k[-1:], TRIM_SWEEP, axis=0)
-        sweep[:, IDX_DELTA] = np.linspace(*self.config.domain.delta_deg, TRIM_SWEEP)
-        return np.vstack([z_k, sweep]), np.vstack([variance, self.bank.predict_variance(sweep)])
+    def _candidates(
+        self, it: IterationRecord
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Where infill may go: the continuous surrogate trajectory (its accepted steps
+        and a grid of ``infill.candidate_step_s`` between them, from the dense output;
+        :func:`trajectory_candidates`), plus, when the surrogate found no trim, the last
+        trimmed flight condition at elevator settings across the whole range: the exact
+        Cm there is what the GP lacks to trim (the paper is silent; without this a study
+        whose surrogate cannot trim at t = 0 would have a single, already known,
+        candidate). Returns (t (m,) [s], NaN for the elevator sweep; z (m, 6);
+        variance (m, 4))."""
+        from altraj.orchestrator.reference import dense_of
 
-    def _infill_context(self, it: IterationRecord) -> InfillContext:
-        z_k, variance = self._candidates(it)
+        arrays = it.trajectory
+        dynamics = TrimmedDynamics(self.config, self.bank)
+        t, z = trajectory_candidates(
+            arrays.t,
+            arrays.z,
+            dense_of(arrays),
+            dynamics.aero_input,
+            self.config.infill.candidate_step_s,
+        )
+        if arrays.attrs.get("status") == "no_trim":
+            sweep = np.repeat(arrays.z[-1:], TRIM_SWEEP, axis=0)
+            sweep[:, IDX_DELTA] = np.linspace(*self.config.domain.delta_deg, TRIM_SWEEP)
+            t, z = np.append(t, np.full(TRIM_SWEEP, np.nan)), np.vstack([z, sweep])
+        return t, z, self.bank.predict_variance(z)
+
+    def _on_trajectory(
+        self,
+        it: IterationRecord,
+        t: NDArray[np.float64],
+        candidates: NDArray[np.float64],
+        chosen: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        """The chosen rows of ``candidates`` (times ``t``) with the elevator trimmed on the
+        surrogate at their time (between steps it was interpolated); steps, sweep rows
+        (t NaN), rows not among the candidates and points where the surrogate cannot
+        trim keep their elevator."""
+        from altraj.orchestrator.reference import dense_of
+
+        dense = dense_of(it.trajectory)
+        dynamics = TrimmedDynamics(self.config, self.bank)
+        z = np.array(chosen, dtype=float).reshape(-1, 6)
+        for row in z:
+            match = np.flatnonzero(np.all(candidates == row, axis=1))
+            tk = t[match[0]] if match.size else np.nan
+            if np.isfinite(tk) and tk not in it.trajectory.t:
+                with contextlib.suppress(TrimError):
+                    row[:] = dynamics.rhs(float(tk), dense([tk])[0])[1]
+        return z
+
+    def _dedup_tol(self) -> NDArray[np.float64]:
+        """Duplicate radii from the fitted length scales (infill.dedup_tolerance)."""
+        return dedup_tolerance(np.exp(self.bank.theta[:, :6]))
+
+    def _infill_context(
+        self, it: IterationRecord, z_k: NDArray[np.float64], variance: NDArray[np.float64]
+    ) -> InfillContext:
         return InfillContext(
             candidates=z_k,
             variance=variance,
@@ -497,12 +599,26 @@ class Study:
                 "mixture": self._mixture,
                 "trajectory_status": it.trajectory.attrs.get("status"),
             },
+            dedup_tol=self._dedup_tol(),
         )
 
     def _select(self, it: IterationRecord) -> NDArray[np.float64]:
-        chosen = self.strategy.select(self._infill_context(it))
-        room = self.config.stop.budget - self.calls
-        return np.asarray(chosen).reshape(-1, 6)[: max(room, 0)]
+        t, z_k, variance = self._candidates(it)
+        context = self._infill_context(it, z_k, variance)
+        k = self.config.infill.points_per_iteration
+        chosen = self.strategy.select_batch(context, k) if k else self.strategy.select(context)
+        chosen = np.asarray(chosen).reshape(-1, 6)
+        if len(chosen) == 0:
+            chosen = self._farthest(context)
+        room = max(self.config.stop.budget - self.calls, 0)
+        return self._on_trajectory(it, t, z_k, chosen[:room])
+
+    def _farthest(self, context: InfillContext) -> NDArray[np.float64]:
+        """The fallback when the strategy found nothing outside the duplicate radius:
+        the candidate farthest from the known points (a study is not 'exhausted' while
+        any candidate is new at all)."""
+        _, z = select_farthest(context.candidates, context.known, self.domain, context.dedup_tol)
+        return z
 
     def _progress_line(self, it: IterationRecord) -> dict[str, Any]:
         attrs = it.trajectory.attrs
@@ -526,7 +642,28 @@ class Study:
                 )
                 if k in attrs
             },
+            "stop_rule": self.config.stop.rule,
+            "tolerance": self.config.stop.tolerance,
+            "below": self.monitor.below,
+            "patience": self.config.stop.patience,
+            "predicted_stop": self._predicted_stop(),
         }
+
+    def _predicted_stop(self) -> int | None:
+        """Exact calls at which the stagnation rule is expected to stop (None: no trend,
+        or the rule has no stagnation part); see :mod:`altraj.orchestrator.core.forecast`."""
+        stop = self.config.stop
+        if "stagnation" not in stop.rule:
+            return None
+        its = self.record.iterations
+        return predicted_stop_calls(
+            [i.n_calls for i in its],
+            [i.change for i in its],
+            stop.tolerance,
+            self.monitor.below,
+            stop.patience,
+            stop.budget,
+        )
 
     # -- drivers --------------------------------------------------------------------------
     def run(self) -> StudySummary:
@@ -537,9 +674,11 @@ class Study:
             self.record.stop_reason == "stopped" or self.calls < self.config.stop.budget
         ):
             self.record.stop_reason = self.record.stop_message = ""
+            self._reopen_last_iteration()
         if self.record.stop_reason:
             return self.summary()
         self.record.config_json = self.config.model_dump_json()
+        self.record.provenance = provenance.updated(self.record.provenance, self.record.config_json)
         if self.strategy.offline:
             decision = self._run_offline()
         elif self.config.infill.mode == "async":
@@ -578,7 +717,7 @@ class Study:
             decision = self._decide()
             points = np.empty((0, 6)) if decision.stop else self._select(it)
             if not decision.stop and len(points) == 0:
-                decision = StopDecision("exhausted", "no new infill point off the known ones")
+                decision = StopDecision("exhausted", "every candidate repeats a known point")
             if decision.stop:
                 self._append_iteration(it)
                 return decision
@@ -610,7 +749,7 @@ class Study:
             points = self._select_batch(it, k) if k else np.empty((0, 6))
             if len(points) == 0 and not self.record.pending:
                 self._append_iteration(it)
-                return StopDecision("exhausted", "no new infill point off the known ones")
+                return StopDecision("exhausted", "every candidate repeats a known point")
             self._dispatch_infill(it, points)
             self._wait_for_any()
 
@@ -622,7 +761,12 @@ class Study:
         self._send(it.selected_job_ids)
 
     def _select_batch(self, it: IterationRecord, k: int) -> NDArray[np.float64]:
-        return np.asarray(self.strategy.select_batch(self._infill_context(it), k)).reshape(-1, 6)
+        t, z_k, variance = self._candidates(it)
+        context = self._infill_context(it, z_k, variance)
+        chosen = np.asarray(self.strategy.select_batch(context, k)).reshape(-1, 6)
+        if len(chosen) == 0 and k > 0:
+            chosen = self._farthest(context)
+        return self._on_trajectory(it, t, z_k, chosen)
 
     def _wait_for_idle_slot(self) -> int:
         """Block until the evaluator has an idle slot (its count) or a stop is requested (0)."""
@@ -639,8 +783,7 @@ class Study:
         while self.evaluator.pending() and not self._stop_requested.is_set():
             self._check_abort()
             results = self.evaluator.results(timeout=1.0)
-            for result in results:
-                self.record_result(result)
+            self.record_results(results)
             if results:
                 return
 

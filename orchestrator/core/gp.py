@@ -35,15 +35,16 @@ infill of DESIGN.md), by a block Cholesky update.
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
-from functools import cache
+from functools import cache, wraps
+from typing import Any, TypeVar, cast
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import solve_triangular
 from scipy.linalg.lapack import dpotrf, dpotri, dpotrs
-from scipy.optimize import minimize
 from scipy.spatial.distance import cdist
 from threadpoolctl import ThreadpoolController
 
@@ -127,6 +128,19 @@ class _Factor:
     log_marginal_likelihood: float
 
 
+def _factor(K: Array, noise: float, y: Array) -> _Factor:
+    """Factorise K + noise I (K (n, n) overwritten) and solve for standardised y (n,)."""
+    L, jitter = _cholesky(_add_to_diagonal(K, noise))
+    alpha, _ = dpotrs(L, y, lower=1)
+    return _Factor(L, alpha, jitter, _lml(L, alpha, y))
+
+
+def _lml(chol: Array, alpha: Array, y: Array) -> float:
+    """R&W eq. 2.30 from the factor and weights: -y.alpha/2 - sum log diag L - n log(2 pi)/2."""
+    n = y.shape[0]
+    return -0.5 * float(y @ alpha) - float(np.log(np.diag(chol)).sum()) - 0.5 * n * _LOG_2PI
+
+
 def _factorise(
     theta: Array, sq_diff: Array, y: Array, kernel: StationaryKernel
 ) -> tuple[_Factor, Array, Array]:
@@ -139,10 +153,63 @@ def _factorise(
     signal, noise = np.exp(theta[IDX_LOG_SIGNAL]), np.exp(theta[IDX_LOG_NOISE])
     s = (kernel.distance_factor * np.exp(-2.0 * theta[:N_Z])) @ sq_diff
     f, w = kernel.profile_and_weight(s)
-    L, jitter = _cholesky(_add_to_diagonal((signal * f).reshape(n, n), noise))
-    alpha, _ = dpotrs(L, y, lower=1)
-    lml = -0.5 * float(y @ alpha) - float(np.log(np.diag(L)).sum()) - 0.5 * n * _LOG_2PI
-    return _Factor(L, alpha, jitter, lml), f, w
+    return _factor((signal * f).reshape(n, n), noise, y), f, w
+
+
+def _extend_factor(
+    factor: _Factor, K_cross: Array, K_new: Array, noise: float, y: Array
+) -> _Factor:
+    """The factor of the training set grown by k points, hyperparameters fixed: O(n^2 k).
+
+    Block Cholesky (Golub & Van Loan, Matrix Computations, 4th ed., Sec. 4.2.9): with
+    L L^T = K_11 + s I (s = noise + the factor's jitter), the grown matrix
+    [[K_11, K_12], [K_21, K_22]] + s I has the factor [[L, 0], [B, C]] where
+    B = K_21 L^-T and C C^T = K_22 + s I - B B^T. ``K_cross`` is K_12 (n, k), ``K_new``
+    K_22 (k, k, overwritten), y (n + k,) the standardised outputs of all points.
+    Raises LinAlgError when the Schur complement is not positive definite (the caller
+    factorises from scratch, where jitter may help).
+    """
+    L = factor.chol
+    n, k = L.shape[0], K_new.shape[0]
+    B = solve_triangular(L, K_cross, lower=True, check_finite=False).T
+    S = _add_to_diagonal(K_new - B @ B.T, noise + factor.jitter)
+    C, info = dpotrf(S, lower=1, clean=1)
+    if info != 0:
+        raise np.linalg.LinAlgError("the grown covariance matrix is not positive definite")
+    chol = np.zeros((n + k, n + k), order="F")  # LAPACK order: no copy in dpotrs
+    chol[:n, :n] = L
+    chol[n:, :n] = B
+    chol[n:, n:] = C
+    alpha, _ = dpotrs(chol, y, lower=1)
+    return _Factor(chol, alpha, factor.jitter, _lml(chol, alpha, y))
+
+
+def _gram(a: Array, b: Array, scale: Array, signal: float, kernel: StationaryKernel) -> Array:
+    """s2 f(s) between unit-cube rows a (m, 6) and b (k, 6); scale (6,) = sqrt(c) / l."""
+    return signal * kernel.profile(cdist(a * scale, b * scale, "sqeuclidean"))
+
+
+def _gradient_at_factor(theta: Array, x: Array, factor: _Factor, kernel: StationaryKernel) -> Array:
+    """dL/dtheta (N_THETA,) of R&W eq. 5.9 from an existing factor (no refactorisation).
+
+    As :func:`log_marginal_likelihood` but without the (6, n * n) squared differences:
+    sum_ab M_ab (x_ad - x_bd)^2 = 2 (sum_a x_ad^2 (M 1)_a - x_d^T M x_d) for symmetric M,
+    so the length-scale terms cost one (n, n) x (n, 6) product.
+    """
+    signal, noise = np.exp(theta[IDX_LOG_SIGNAL]), np.exp(theta[IDX_LOG_NOISE])
+    scale = np.sqrt(kernel.distance_factor) * np.exp(-theta[:N_Z])
+    f, w = kernel.profile_and_weight(cdist(x * scale, x * scale, "sqeuclidean"))
+    k_inv, _ = dpotri(factor.chol, lower=1)
+    k_inv += np.tril(k_inv, -1).T
+    W = np.outer(factor.alpha, factor.alpha)
+    W -= k_inv
+    grad = np.empty(N_THETA)
+    M = W * w
+    pair_sums = 2.0 * (M.sum(axis=1) @ (x * x) - np.einsum("ad,ad->d", x, M @ x))
+    grad[:N_Z] = 0.5 * signal * kernel.distance_factor * np.exp(-2.0 * theta[:N_Z]) * pair_sums
+    grad[IDX_LOG_SIGNAL] = 0.5 * signal * float(np.einsum("ab,ab->", W, f))
+    grad[IDX_LOG_NOISE] = 0.5 * noise * float(np.trace(W))
+    return grad
 
 
 def log_marginal_likelihood(
@@ -222,6 +289,8 @@ def _maximise_lml(
 
     A start where K is singular even with jitter scores -inf (as in scikit-learn).
     """
+    from scipy.optimize import minimize  # 0.5 s to import; only a re-optimisation needs it
+
     evaluations = 0
 
     def objective(theta: Array) -> tuple[float, Array]:
@@ -248,6 +317,28 @@ def _blas_threads() -> ThreadpoolController:
     return ThreadpoolController()
 
 
+BLAS_THREADS = 1
+"""BLAS threads of every matrix operation of the bank (its one thread policy). At the
+sizes of a study (n up to a few thousand, a few dozen query points) one thread is
+faster on a shared 2-core machine: predict_variance took 9.7-10.4 ms per call with
+OpenBLAS's two threads vs 2.8-3.0 ms with one under contention (issue 15)."""
+
+_Method = TypeVar("_Method", bound=Callable[..., Any])
+
+
+def _blas_policy(method: _Method) -> _Method:
+    """Run a bank method with BLAS held to BLAS_THREADS (restored afterwards). The
+    single-row paths (mean_row, a one-row pitching_moment) do not take it: their BLAS
+    calls are vector-sized and they run thousands of times per trajectory."""
+
+    @wraps(method)
+    def limited(*args: Any, **kwargs: Any) -> Any:
+        with _blas_threads().limit(limits=BLAS_THREADS, user_api="blas"):
+            return method(*args, **kwargs)
+
+    return cast(_Method, limited)
+
+
 # --------------------------------------------------------------------------- training set
 
 
@@ -255,14 +346,13 @@ def _blas_threads() -> ThreadpoolController:
 class _TrainingSet:
     """A validated training set: z (n, 6) original and x (n, 6) unit-cube inputs,
     y_standard (n, 4) standardised outputs with their y_mean, y_std (4,) [original
-    units], and sq_diff (6, n * n) from :func:`squared_differences` of x."""
+    units]."""
 
     z: Array
     x: Array
     y_standard: Array
     y_mean: Array
     y_std: Array
-    sq_diff: Array
 
 
 def _training_set(z: Array, y: Array, domain: Domain) -> _TrainingSet:
@@ -290,7 +380,7 @@ def _training_set(z: Array, y: Array, domain: Domain) -> _TrainingSet:
     y_mean, std = y.mean(axis=0), y.std(axis=0)
     y_std = np.where(std < 10.0 * np.finfo(float).eps, 1.0, std)
     x = domain.to_unit(z)
-    return _TrainingSet(z, x, (y - y_mean) / y_std, y_mean, y_std, squared_differences(x))
+    return _TrainingSet(z, x, (y - y_mean) / y_std, y_mean, y_std)
 
 
 # --------------------------------------------------------------------------- posterior
@@ -306,6 +396,7 @@ class _Posterior:
     theta: Array  # (4, N_THETA)
     factors: tuple[_Factor, ...]  # (4,)
     x: Array  # (n, 6) unit-cube training inputs
+    y_standard: Array  # (n, 4) standardised training outputs
     scale: Array  # (4, 6) sqrt(distance_factor) / l: s = |scale_j * (x - x')|^2
     signal: Array  # (4,) s2, standardised units
     noise: Array  # (4,) sigma2, standardised units
@@ -349,6 +440,7 @@ def _posterior(
         theta=theta,
         factors=factors,
         x=data.x,
+        y_standard=data.y_standard,
         scale=scale,
         signal=signal,
         noise=np.exp(theta[:, IDX_LOG_NOISE]),
@@ -413,10 +505,13 @@ class GPBank:
         self.workers = workers
         self.bounds = _log_bounds(self.config, signal_variance_bounds)
         self._post: _Posterior | None = None
-        self._n_fits = 0
+        self.fit_count = 0
+        """Fits so far: seeds the next fit's random restarts, (seed, fit_count)."""
+        self._factor_sizes: list[int] = []  # last full factorisation's n, then each growth's
 
     # ----------------------------------------------------------------- fitting
 
+    @_blas_policy
     def fit(self, z: Array, y: Array, warm_start: bool | None = None) -> tuple[FitSummary, ...]:
         """Fit all four GPs' hyperparameters on z (n, 6), y (n, 4), original units.
 
@@ -424,7 +519,7 @@ class GPBank:
         yet) runs L-BFGS-B from the previous hyperparameters plus ``warm_restarts``
         random starts, to ``warm_ftol``; a cold start from :func:`_initial_theta`
         plus ``config.restarts`` random starts uniform in the log bounds.
-        BLAS is held to one thread meanwhile (faster at these sizes).
+        BLAS is held to BLAS_THREADS meanwhile (as in every batch method).
         Raises ValueError for fewer than 2 points or a non-finite value (naming it).
         """
         data = _training_set(z, y, self.domain)
@@ -435,24 +530,25 @@ class GPBank:
         else:
             first = np.tile(_initial_theta(self.bounds), (N_Y, 1))
             n_random, options = self.config.restarts, {}
-        rng = np.random.default_rng((self.seed, self._n_fits))
+        rng = np.random.default_rng((self.seed, self.fit_count))
         random = rng.uniform(self.bounds[:, 0], self.bounds[:, 1], (N_Y, n_random, N_THETA))
-        self._n_fits += 1
+        self.fit_count += 1
+        sq_diff = squared_differences(data.x)
 
         def fit_output(j: int) -> tuple[Array, int]:
             starts = np.vstack([first[j], random[j]])
             y_j = data.y_standard[:, j]
-            return _maximise_lml(data.sq_diff, y_j, self.kernel, self.bounds, starts, options)
+            return _maximise_lml(sq_diff, y_j, self.kernel, self.bounds, starts, options)
 
-        with _blas_threads().limit(limits=1, user_api="blas"):
-            if self.workers > 1:
-                with ThreadPoolExecutor(self.workers) as pool:
-                    results = list(pool.map(fit_output, range(N_Y)))
-            else:
-                results = [fit_output(j) for j in range(N_Y)]
-            theta = np.array([theta_j for theta_j, _ in results])
-            return self._install(data, theta, [count for _, count in results], warm)
+        if self.workers > 1:
+            with ThreadPoolExecutor(self.workers) as pool:
+                results = list(pool.map(fit_output, range(N_Y)))
+        else:
+            results = [fit_output(j) for j in range(N_Y)]
+        theta = np.array([theta_j for theta_j, _ in results])
+        return self._install(data, theta, [count for _, count in results], warm)
 
+    @_blas_policy
     def condition(self, z: Array, y: Array, theta: Array | None = None) -> tuple[FitSummary, ...]:
         """Condition on z (n, 6), y (n, 4) with fixed hyperparameters (no optimisation).
 
@@ -463,19 +559,111 @@ class GPBank:
         theta = self.theta if theta is None else np.array(theta, dtype=float)
         return self._install(data, theta.reshape(N_Y, N_THETA), [0] * N_Y, False)
 
+    @_blas_policy
+    def update(self, z: Array, y: Array) -> tuple[FitSummary, ...]:
+        """Condition on z (n + k, 6), y (n + k, 4) whose first n inputs are the current
+        training inputs, hyperparameters fixed, by growing each Cholesky factor by the k
+        new points (:func:`_extend_factor`, O(n^2 k)) instead of refactorising (O(n^3)).
+
+        The outputs are re-standardised on all of y, which changes the weights alpha
+        (O(n^2) triangular solves) but not the factor: K + sigma2 I does not depend on
+        y. The result equals :meth:`condition` at the current theta to rounding; it
+        falls back to it when z does not extend the training inputs or the grown matrix
+        needs more jitter than the current factor has.
+        """
+        post = self._state()
+        data = _training_set(z, y, self.domain)
+        n = post.x.shape[0]
+        if data.z.shape[0] < n or not np.array_equal(data.z[:n], post.z):
+            return self.condition(z, y)
+        new = data.x[n:]
+        try:
+            factors = tuple(
+                _extend_factor(
+                    post.factors[j],
+                    _gram(post.x, new, post.scale[j], post.signal[j], self.kernel),
+                    _gram(new, new, post.scale[j], post.signal[j], self.kernel),
+                    post.noise[j],
+                    data.y_standard[:, j],
+                )
+                for j in range(N_Y)
+            )
+        except np.linalg.LinAlgError:
+            return self._install(data, post.theta, [0] * N_Y, False)
+        summaries = self._publish(data, post.theta, factors, [0] * N_Y, False)
+        self._factor_sizes.append(data.z.shape[0])
+        return summaries
+
+    def state_dict(self) -> dict[str, Any]:
+        """JSON-able: what the next fit needs besides the training set (hyperparameters,
+        the fit counter that seeds its restarts) and how the factors were built (the
+        training-set sizes of the last full factorisation and of each growth since), so
+        that :meth:`load_state` rebuilds them operation for operation; {} before a fit."""
+        if not self.fitted:
+            return {}
+        return {
+            "theta": self.theta.tolist(),
+            "fit_count": self.fit_count,
+            "factor_sizes": list(self._factor_sizes),
+        }
+
+    def load_state(self, state: dict[str, Any], z: Array, y: Array) -> None:
+        """Restore :meth:`state_dict` on the training set z, y whose leading rows are those
+        the saved bank was built on: the bank a resumed study continues from, the same to
+        the last bit as that of a study never stopped (so the same next decisions)."""
+        if not state:
+            return
+        first, *grown = (int(n) for n in state["factor_sizes"])
+        self.condition(z[:first], y[:first], np.asarray(state["theta"], dtype=float))
+        for n in grown:
+            self.update(z[:n], y[:n])
+        self.fit_count = int(state["fit_count"])
+
     def _install(
         self, data: _TrainingSet, theta: Array, evaluations: list[int], warm: bool
     ) -> tuple[FitSummary, ...]:
         """Factorise every GP at theta, publish the posterior, summarise."""
-        factors = tuple(
-            _factorise(theta[j], data.sq_diff, data.y_standard[:, j], self.kernel)[0]
-            for j in range(N_Y)
-        )
+        factors = []
+        for j in range(N_Y):
+            scale = np.sqrt(self.kernel.distance_factor) * np.exp(-theta[j, :N_Z])
+            K = _gram(data.x, data.x, scale, np.exp(theta[j, IDX_LOG_SIGNAL]), self.kernel)
+            factors.append(_factor(K, np.exp(theta[j, IDX_LOG_NOISE]), data.y_standard[:, j]))
+        summaries = self._publish(data, theta, tuple(factors), evaluations, warm)
+        self._factor_sizes = [data.z.shape[0]]
+        return summaries
+
+    def _publish(
+        self,
+        data: _TrainingSet,
+        theta: Array,
+        factors: tuple[_Factor, ...],
+        evaluations: list[int],
+        warm: bool,
+    ) -> tuple[FitSummary, ...]:
         self._post = _posterior(data, theta, factors, self.kernel, self.domain)
         return tuple(
             FitSummary(name, theta[j], factors[j].log_marginal_likelihood, evaluations[j], warm)
             for j, name in enumerate(Y_NAMES)
         )
+
+    @_blas_policy
+    def projected_gradient(self) -> Array:
+        """(4, N_THETA) gradient of each GP's log marginal likelihood at the current
+        hyperparameters and training set [nats per log unit], from the current factors
+        (one evaluation, no optimisation), with the components that push a parameter
+        sitting on its bound further out set to zero (the L-BFGS-B projected gradient):
+        zero at a converged fit, growing as new points pull the optimum away."""
+        post = self._state()
+        grad = np.array(
+            [
+                _gradient_at_factor(post.theta[j], post.x, post.factors[j], self.kernel)
+                for j in range(N_Y)
+            ]
+        )
+        at_lower = post.theta <= self.bounds[:, 0] + 1e-8
+        at_upper = post.theta >= self.bounds[:, 1] - 1e-8
+        grad[(at_lower & (grad < 0)) | (at_upper & (grad > 0))] = 0.0
+        return grad
 
     # ----------------------------------------------------------------- state
 
@@ -518,6 +706,7 @@ class GPBank:
         post = self._state()
         return post.noise + np.array([factor.jitter for factor in post.factors])
 
+    @_blas_policy
     def solve(self, rhs: Array) -> Array:
         """(K_j + sigma2_j I)^-1 rhs[:, j] for every GP j: (n, 4) -> (n, 4), standardised
         units, by the fit's Cholesky factors (the weights of a pathwise sample)."""
@@ -566,6 +755,7 @@ class GPBank:
         scale = post.scale[j]
         return self.kernel.profile(cdist(a * scale, b * scale, "sqeuclidean"))
 
+    @_blas_policy
     def predict_mean(self, z: Array) -> Array:
         """Posterior means (m, 4) at z (m, 6), original units (R&W eq. 2.25, paper eq. 7)."""
         post = self._state()
@@ -605,33 +795,28 @@ class GPBank:
         V = self._whitened_cross(post, u, j)
         return post.signal[j] - np.einsum("nm,nm->m", V, V), V
 
+    @_blas_policy
     def predict_variance(self, z: Array) -> Array:
-        """Latent posterior variances (m, 4) at z (m, 6), original units squared (eq. 8).
-
-        BLAS is held to one thread: these small triangular solves ran 3x slower with
-        OpenBLAS's two threads on two busy cores (docs/benchmarks.md, "Decision")."""
-        with _blas_threads().limit(limits=1, user_api="blas"):
-            return self._predict_variance(z)
-
-    def _predict_variance(self, z: Array) -> Array:
+        """Latent posterior variances (m, 4) at z (m, 6), original units squared (eq. 8)."""
         post = self._state()
         u = self.domain.to_unit(np.atleast_2d(z))
         var = np.column_stack([self._standard_variance(post, u, j)[0] for j in range(N_Y)])
         return np.maximum(var, 0.0) * post.y_std**2
 
+    @_blas_policy
     def predict_covariance(self, z: Array) -> Array:
         """Latent posterior covariances (4, m, m) of each GP between the rows of z (m, 6),
         original units squared (R&W eq. 2.24): s2 f(x_a, x_b) - V_a . V_b, V = L^-1 k(X, .)."""
-        with _blas_threads().limit(limits=1, user_api="blas"):
-            post = self._state()
-            u = self.domain.to_unit(np.atleast_2d(z))
-            out = np.empty((N_Y, u.shape[0], u.shape[0]))
-            for j in range(N_Y):
-                V = self._whitened_cross(post, u, j)
-                out[j] = post.signal[j] * self._pair_profile(post, u, u, j) - V.T @ V
-                out[j] *= post.y_std[j] ** 2
-            return out
+        post = self._state()
+        u = self.domain.to_unit(np.atleast_2d(z))
+        out = np.empty((N_Y, u.shape[0], u.shape[0]))
+        for j in range(N_Y):
+            V = self._whitened_cross(post, u, j)
+            out[j] = post.signal[j] * self._pair_profile(post, u, u, j) - V.T @ V
+            out[j] *= post.y_std[j] ** 2
+        return out
 
+    @_blas_policy
     def loo_z_scores(self) -> Array:
         """Leave-one-out standardised residuals (n, 4) of each GP at its training points:
         (y_i - mu_-i) / sigma_-i = alpha_i / sqrt([K^-1]_ii) (R&W eqs. 5.10-5.12), from the
@@ -643,6 +828,7 @@ class GPBank:
             columns.append(factor.alpha / np.sqrt(np.diag(k_inv)))
         return np.column_stack(columns)
 
+    @_blas_policy
     def conditioned_variance(self, z_query: Array, z_extra: Array) -> Array:
         """Variances (m, 4) at z_query (m, 6) if z_extra (k, 6) joined the training set.
 
@@ -653,10 +839,6 @@ class GPBank:
         Cholesky factor of the (k, k) matrix: the block update of the training
         factor, not a refit. k = 0 gives :meth:`predict_variance`.
         """
-        with _blas_threads().limit(limits=1, user_api="blas"):
-            return self._conditioned_variance(z_query, z_extra)
-
-    def _conditioned_variance(self, z_query: Array, z_extra: Array) -> Array:
         post = self._state()
         q = self.domain.to_unit(np.atleast_2d(z_query))
         e = self.domain.to_unit(np.asarray(z_extra, dtype=float).reshape(-1, N_Z))

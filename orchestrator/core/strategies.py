@@ -31,7 +31,14 @@ from altraj.orchestrator.config import StudyConfig
 from altraj.orchestrator.core.calibration import mixture_covariance
 from altraj.orchestrator.core.error_estimate import ErrorEstimate
 from altraj.orchestrator.core.goal import MAX_POINTS, MIN_SHARE, condition_on, goal_selection
-from altraj.orchestrator.core.infill import DEDUP_TOL, select_batch, select_gp, select_random
+from altraj.orchestrator.core.infill import (
+    DEDUP_TOL,
+    Tolerance,
+    _near,
+    select_batch,
+    select_gp,
+    select_random,
+)
 from altraj.orchestrator.core.registry import Registry
 
 if TYPE_CHECKING:
@@ -49,7 +56,9 @@ class InfillContext:
     (original units squared); ``done`` (n, 6) the DoE inputs (failed ones included),
     ``pending`` (p, 6) the jobs in flight; ``iteration`` the loop's iteration index;
     ``extra`` anything the loop computed for strategies that asked for it (e.g. the
-    trajectory error estimate under ``"error_estimate"``).
+    trajectory error estimate under ``"error_estimate"``); ``dedup_tol`` the duplicate
+    radius (:mod:`altraj.orchestrator.core.infill`, "Duplicates"; the loop's is tied to
+    the GP length scales).
     """
 
     candidates: Array
@@ -60,6 +69,7 @@ class InfillContext:
     bank: GPBank
     iteration: int
     extra: dict[str, Any]
+    dedup_tol: Tolerance = DEDUP_TOL
 
     @property
     def known(self) -> Array:
@@ -94,7 +104,7 @@ class InfillStrategy(ABC):
             context.done,
             context.domain,
             pending=context.pending,
-            dedup_tol=DEDUP_TOL,
+            dedup_tol=context.dedup_tol,
         )
         return np.asarray(chosen).reshape(-1, N_Z)
 
@@ -108,7 +118,7 @@ class GpInfill(InfillStrategy):
 
     def select(self, context: InfillContext) -> Array:
         _, chosen = select_gp(
-            context.candidates, context.variance, context.known, context.domain, DEDUP_TOL
+            context.candidates, context.variance, context.known, context.domain, context.dedup_tol
         )
         return np.asarray(chosen).reshape(-1, N_Z)
 
@@ -127,7 +137,12 @@ class RandomInfill(InfillStrategy):
 
     def select_batch(self, context: InfillContext, k: int) -> Array:
         _, chosen = select_random(
-            context.candidates, k, context.known, context.domain, self._rng(context), DEDUP_TOL
+            context.candidates,
+            k,
+            context.known,
+            context.domain,
+            self._rng(context),
+            context.dedup_tol,
         )
         return np.asarray(chosen).reshape(-1, N_Z)
 
@@ -162,12 +177,9 @@ class GoalInfill(InfillStrategy):
         return estimate
 
     def _eligible(self, context: InfillContext, z: Array) -> NDArray[np.bool_]:
+        """Nodes that duplicate no known or pending point (infill's duplicate test)."""
         known = context.domain.to_unit(context.known)
-        if known.shape[0] == 0:
-            return np.ones(len(z), dtype=bool)
-        u = context.domain.to_unit(z)
-        distance = np.linalg.norm(u[:, None, :] - known[None, :, :], axis=-1)
-        return distance.min(axis=1) >= DEDUP_TOL
+        return ~_near(context.domain.to_unit(z), known, context.dedup_tol)
 
     def _noise(self, context: InfillContext) -> Array:
         return context.bank.noise_variance * context.bank.output_scale**2

@@ -63,6 +63,7 @@ class ReportData:
     errors: NDArray[np.float64]
     bands: dict[int, Band] = field(default_factory=dict)
     robustness: Robustness | None = None
+    floor: tuple[float, float] | None = None  # metric floor [%] (altitude, Mach)
 
 
 def load_report_data(
@@ -92,7 +93,19 @@ def load_report_data(
         errors=iteration_errors(record, ref, recompute=given is not None),
         bands=read_bands(path),
         robustness=load_robustness(robustness) if robustness is not None else None,
+        floor=metric_floor(ref),
     )
+
+
+def metric_floor(reference: TrajectoryArrays | None) -> tuple[float, float] | None:
+    """The floor of the error metric [%] (altitude, Mach) stored with the reference
+    (orchestrator/reference.py: the production-tolerance direct run measured against
+    the tight reference; a surrogate that were exact would still be that far off), or
+    None when the reference holds none (e.g. a reference from another code)."""
+    if reference is None or "floor_alt_mean_pct" not in reference.attrs:
+        return None
+    attrs = reference.attrs
+    return float(attrs["floor_alt_mean_pct"]), float(attrs["floor_mach_mean_pct"])
 
 
 def iteration_errors(

@@ -418,7 +418,7 @@ class Study:
         variance = self.bank.predict_variance(traj.z)
         t2 = time.perf_counter()
         arrays = trajectory_arrays(traj, np.sqrt(np.maximum(variance, 0.0)))
-        self._check_fit(Y, arrays)
+        self._check_fit(arrays)
         self._draw_hyperparameters(Z, Y)
         self._estimate_error(traj, arrays)
         self._fly_band(traj, arrays)
@@ -440,11 +440,13 @@ class Study:
             arrays.attrs.update(self.metric.errors(traj.solution))
         return it
 
-    def _check_fit(self, Y: NDArray[np.float64], arrays: TrajectoryArrays) -> None:
-        """Hyperparameters at a bound or a fit off a stationary point: in the iteration's
+    def _check_fit(self, arrays: TrajectoryArrays) -> None:
+        """Hyperparameters at a bound or, after a re-optimisation, a fit off a stationary
+        point (one likelihood-gradient evaluation): in the iteration's
         attrs (``fit_warnings``), and each warning the first time it occurs in this
         process in the log and as a ``fit_warning`` progress event."""
-        warnings = fit_warnings(self.bank, Y)
+        gradient = self.bank.projected_gradient() if self.updater.reoptimised else None
+        warnings = fit_warnings(self.bank, gradient)
         if warnings:
             arrays.attrs["fit_warnings"] = "\n".join(warnings)
         new = [line for line in warnings if line not in self._fit_warnings]

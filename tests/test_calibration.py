@@ -59,7 +59,7 @@ def test_fit_warnings_name_a_length_scale_at_its_bound():
     Y = np.column_stack([np.sin(3 * X[:, 0]), X[:, 1], np.cos(X[:, 0]), X[:, 0] + X[:, 2]])
     bank = GPBank(UNIT, SurrogateConfig(restarts=1), seed=0)
     bank.fit(X, Y, warm_start=False)
-    lines = fit_warnings(bank, Y)
+    lines = fit_warnings(bank, bank.projected_gradient())
     assert any(
         "CD GP" in line and "length scale of" in line and "upper bound 100" in line
         for line in lines

@@ -159,13 +159,12 @@ def mixture_covariance(bank: GPBank, mixture: HyperparameterMixture | None, z: A
     return out
 
 
-def fit_warnings(bank: GPBank, y: Array) -> list[str]:
-    """One line per output whose hyperparameters sit at a bound, or whose optimiser
-    stopped where the projected gradient of the log likelihood is not ~0."""
+def fit_warnings(bank: GPBank, gradient: Array | None = None) -> list[str]:
+    """One line per output whose hyperparameters sit at a bound, or, given the bank's
+    projected log-likelihood ``gradient`` (4, N_THETA) right after a re-optimisation
+    (:meth:`GPBank.projected_gradient`), whose optimiser stopped off a stationary point."""
     theta, (lo, hi) = bank.theta, bank.bounds.T
     names = [f"length scale of {name}" for name in Z_NAMES[:N_Z]] + ["signal variance", "noise"]
-    sq_diff = squared_differences(bank.training_inputs)
-    y_std = _standardised(bank, y)
     lines = []
     for j, output in enumerate(Y_NAMES):
         at = []
@@ -174,14 +173,8 @@ def fit_warnings(bank: GPBank, y: Array) -> list[str]:
                 at.append(f"{name} at its lower bound {np.exp(lo[k]):.3g}")
             elif theta[j, k] >= hi[k] - BOUND_TOL:
                 at.append(f"{name} at its upper bound {np.exp(hi[k]):.3g}")
-        try:
-            _, grad = log_marginal_likelihood(theta[j], sq_diff, y_std[:, j], bank.kernel)
-        except np.linalg.LinAlgError:
-            grad = np.full(N_THETA, np.inf)
-        grad = np.where((theta[j] <= lo + BOUND_TOL) & (grad < 0), 0.0, grad)
-        grad = np.where((theta[j] >= hi - BOUND_TOL) & (grad > 0), 0.0, grad)
-        if np.max(np.abs(grad)) > STATIONARY_GRAD:
-            size = float(np.max(np.abs(grad)))
+        if gradient is not None and np.max(np.abs(gradient[j])) > STATIONARY_GRAD:
+            size = float(np.max(np.abs(gradient[j])))
             at.append(f"optimiser stopped off a stationary point (|gradient| {size:.3g})")
         if at:
             lines.append(f"{output} GP: " + "; ".join(at))

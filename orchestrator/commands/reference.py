@@ -5,25 +5,40 @@ from __future__ import annotations
 import argparse
 import sys
 
+from altraj.common.errors import UserError
 from altraj.orchestrator.commands.common_args import (
     add_config_argument,
     config_from_args,
     print_json,
 )
+from altraj.worker.adapters.spec import add_adapter_arguments, spec_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_argument(parser)
+    add_adapter_arguments(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     parser.add_argument("--out", metavar="FILE.h5", help="write the trajectory to HDF5")
     parser.add_argument("--plot", metavar="FILE.png", help="plot the trajectory (needs matplotlib)")
 
 
 def run(args: argparse.Namespace) -> int:
+    from altraj.orchestrator.evaluator import AdapterProvider, ExactModelError
     from altraj.orchestrator.reference import compute_reference, save_reference, state_summary
 
     config = config_from_args(args)
-    ref = compute_reference(config)
+    spec = spec_from_args(args)
+    if spec.name == "representative" and not spec.options:
+        ref = compute_reference(config)  # the scenario's own vehicle
+    else:
+        adapter = spec.build()
+        try:
+            ref = compute_reference(config, exact=AdapterProvider(adapter, 3))
+        except ExactModelError as exc:
+            raise UserError(str(exc)) from None
+        finally:
+            adapter.close()
+    ref.trajectory.attrs["adapter"] = spec.identity
     traj = ref.trajectory
     summary = {
         "exact_calls": ref.exact_calls,

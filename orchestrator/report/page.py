@@ -12,6 +12,7 @@ from typing import Any
 
 from altraj.orchestrator.commands.output import stop_sentence
 from altraj.orchestrator.report.data import ReportData
+from altraj.orchestrator.report.jobs import job_rows
 
 
 @dataclass(frozen=True)
@@ -77,6 +78,7 @@ def summary_rows(data: ReportData) -> list[tuple[str, str]]:
         *_reference_rows(data, calls),
         *_floor_rows(data),
         *provenance_rows(record.provenance, record.config_json),
+        *job_rows(record),
     ]
 
 

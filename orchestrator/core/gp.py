@@ -817,18 +817,6 @@ class GPBank:
         return out
 
     @_blas_policy
-    def loo_z_scores(self) -> Array:
-        """Leave-one-out standardised residuals (n, 4) of each GP at its training points:
-        (y_i - mu_-i) / sigma_-i = alpha_i / sqrt([K^-1]_ii) (R&W eqs. 5.10-5.12), from the
-        fit's factors (no refit). Near N(0, 1) when the GP's scale is right."""
-        post = self._state()
-        columns = []
-        for factor in post.factors:
-            k_inv, _ = dpotri(factor.chol, lower=1)
-            columns.append(factor.alpha / np.sqrt(np.diag(k_inv)))
-        return np.column_stack(columns)
-
-    @_blas_policy
     def conditioned_variance(self, z_query: Array, z_extra: Array) -> Array:
         """Variances (m, 4) at z_query (m, 6) if z_extra (k, 6) joined the training set.
 

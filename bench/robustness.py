@@ -3,7 +3,7 @@
 
 For each of ``--reps`` seeds (initial DoEs) and each strategy:
 
-* ``gp`` and ``random``: one study with ``stop.rule = "budget"`` to ``--budget``
+* ``gp``, ``goal`` and ``random``: one study with ``stop.rule = "budget"`` to ``--budget``
   exact calls; its ``error_history`` (the exact calls when each iteration's
   surrogate was fitted, and its errors against the reference: docs/benchmarks.md,
   "Accuracy") is the run's curve;
@@ -57,7 +57,7 @@ from altraj.orchestrator.config import StudyConfig, parse_config
 from altraj.orchestrator.core.metrics import ACCURACY_LEVELS_PCT, accuracy_key, calls_to_accuracy
 from altraj.orchestrator.store import TrajectoryArrays
 
-CURVE_STRATEGIES = ("gp", "random", "none")
+CURVE_STRATEGIES = ("gp", "goal", "random", "none")
 STAGNATION = "gp-stagnation"
 TABLE_CALLS = (50, 75, 100, 150, 200, 250)
 DEFAULT_CHECKPOINTS = "20,30,40,50,75,100,150,200,250"
@@ -286,7 +286,7 @@ def make_tasks(
 ) -> list[Task]:
     """Every (strategy, seed) task, the slowest kinds first so the pool ends evenly."""
     sizes = tuple(c for c in checkpoints if c <= budget)
-    order = [s for s in ("none", "gp", "random") if s in strategies]
+    order = [s for s in ("none", "gp", "goal", "random") if s in strategies]
     if stagnation:
         order.append(STAGNATION)
     return [Task(s, seed, budget, sizes) for s in order for seed in range(reps)]

@@ -200,6 +200,12 @@ class SurrogateConfig(_Section):
         gt=0,
         description="gradient: re-optimise when max |dLML/dtheta| / n exceeds this [nats/point]",
     )
+    hyperparameter_draws: int = Field(
+        32,
+        ge=0,
+        description="importance-weighted hyperparameter draws for the band and the error "
+        "estimate (orchestrator/core/calibration.py); 0: plug-in",
+    )
 
     @field_validator("update_policy")
     @classmethod
@@ -345,6 +351,15 @@ class StopConfig(_Section):
         0, ge=0, description="sample trajectories per iteration (0: 32 if the rule needs them)"
     )
     band_quantiles: tuple[float, float] = (0.05, 0.95)
+    error_tolerance: float = Field(
+        0.01, gt=0, description="rule 'error': estimated mean error of h and Mach [%]"
+    )
+    error_confidence: float = Field(
+        0.9, gt=0, lt=1, description="rule 'error': probability that the error is below"
+    )
+    error_estimate: bool = Field(
+        False, description="compute the linearised error estimate even if no rule needs it"
+    )
 
     @field_validator("rule")
     @classmethod

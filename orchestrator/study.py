@@ -45,8 +45,14 @@ from altraj.orchestrator.core.band import (
     band_samples,
     sample_trajectories,
 )
+from altraj.orchestrator.core.calibration import (
+    HyperparameterMixture,
+    fit_warnings,
+    hyperparameter_mixture,
+)
 from altraj.orchestrator.core.doe import adapted_lhs
 from altraj.orchestrator.core.dynamics import TrimmedDynamics
+from altraj.orchestrator.core.error_estimate import ErrorEstimate, surrogate_error
 from altraj.orchestrator.core.failures import avoid_mask
 from altraj.orchestrator.core.forecast import predicted_stop_calls
 from altraj.orchestrator.core.gp import GPBank
@@ -86,6 +92,7 @@ GRID_POINTS = 201  # common time grid of the stagnation rule
 TRIM_SWEEP = 5  # elevator settings offered for infill where the surrogate cannot trim
 
 ProgressSink = Callable[[dict[str, Any]], None]
+log = logging.getLogger(__name__)
 
 log = logging.getLogger("altraj.orchestrator.study")
 
@@ -235,6 +242,9 @@ class Study:
         self._restore_loop_state(self.record.extra)  # sets monitor, updater, bank
         self.grid = np.linspace(0.0, config.integrator.t_final_s, GRID_POINTS)
         self.band: BandResult | None = None  # the last iteration's band on self.grid
+        self.error: ErrorEstimate | None = None  # the last iteration's error estimate
+        self._mixture: HyperparameterMixture | None = None  # hyperparameter draws
+        self._fit_warnings: set[str] = set()
         self._start = time.perf_counter()
         self._stop_requested = threading.Event()
         self._abort_reason: str | None = None
@@ -511,6 +521,9 @@ class Study:
             variance = self.bank.predict_variance(traj.z)
             t2 = time.perf_counter()
             arrays = trajectory_arrays(traj, np.sqrt(np.maximum(variance, 0.0)))
+            self._check_fit(arrays)
+            self._draw_hyperparameters(Z, Y)
+            self._estimate_error(traj, arrays)
             self._fly_band(traj, arrays)
         finally:
             self._deciding = False
@@ -538,6 +551,57 @@ class Study:
         if self.metric is not None:
             arrays.attrs.update(self.metric.errors(traj.solution))
         return it
+
+    def _check_fit(self, arrays: TrajectoryArrays) -> None:
+        """Hyperparameters at a bound or, after a re-optimisation, a fit off a stationary
+        point (one likelihood-gradient evaluation): in the iteration's
+        attrs (``fit_warnings``), and each warning the first time it occurs in this
+        process in the log and as a ``fit_warning`` progress event."""
+        gradient = self.bank.projected_gradient() if self.updater.reoptimised else None
+        warnings = fit_warnings(self.bank, gradient)
+        if warnings:
+            arrays.attrs["fit_warnings"] = "\n".join(warnings)
+        new = [line for line in warnings if line not in self._fit_warnings]
+        for line in new:
+            log.warning("fit: %s", line)
+        if new:
+            self._emit("fit_warning", warnings=new)
+            self._fit_warnings.update(new)
+
+    def _needs_error_estimate(self) -> bool:
+        return (
+            self.stop_rule.needs_error_estimate
+            or self.strategy.needs_error_estimate
+            or self.config.stop.error_estimate
+        )
+
+    def _draw_hyperparameters(self, Z: NDArray[np.float64], Y: NDArray[np.float64]) -> None:
+        """The bank at ``surrogate.hyperparameter_draws`` importance-weighted hyperparameter
+        draws (docs/band.md), seeded by (study seed, iteration), when the band or the
+        error estimate needs them."""
+        self._mixture = None
+        draws = self.config.surrogate.hyperparameter_draws
+        if draws == 0 or not (self._needs_error_estimate() or band_samples(self.config.stop)):
+            return
+        rng = np.random.default_rng([self.config.infill.seed, len(self.record.iterations), 7])
+        self._mixture = hyperparameter_mixture(self.bank, Z, Y, draws, rng)
+
+    def _estimate_error(self, traj: Trajectory, arrays: TrajectoryArrays) -> None:
+        """The linearised error estimate (docs/band.md) when a rule, the strategy or
+        ``stop.error_estimate`` asks for it: ``attrs`` ``error_alt_pct`` /
+        ``error_mach_pct`` (the ``stop.error_confidence`` quantile of the mean relative
+        error [%]) and ``error_s``. A trajectory of fewer than two points has none."""
+        self.error = None
+        if not self._needs_error_estimate() or len(traj.t) < 2:
+            return
+        start = time.perf_counter()
+        self.error = surrogate_error(self.config, self.bank, traj, self._mixture)
+        pct = self.error.mean_error_pct(self.config.stop.error_confidence)  # cached
+        arrays.attrs.update(
+            error_alt_pct=float(pct[0]),
+            error_mach_pct=float(pct[1]),
+            error_s=time.perf_counter() - start,
+        )
 
     def _screen_outliers(self) -> None:
         """Check the results that arrived since the last fit against that fit (the
@@ -589,7 +653,11 @@ class Study:
             return
         start = time.perf_counter()
         seed = (self.config.infill.seed, len(self.record.iterations))
-        samples = sample_trajectories(self.config, self.bank, n_samples, seed)
+        banks = []
+        if self._mixture is not None:
+            rng = np.random.default_rng([*seed, 11])
+            banks = self._mixture.resample(n_samples, rng)
+        samples = sample_trajectories(self.config, self.bank, n_samples, seed, banks=banks)
         self.band = band_from_trajectories(samples, self.grid, stop.band_quantiles)
         on_steps = band_from_trajectories(samples, traj.t, stop.band_quantiles)
         arrays.band_lo, arrays.band_hi = on_steps.lo[:, :N_STORED], on_steps.hi[:, :N_STORED]
@@ -678,7 +746,11 @@ class Study:
             domain=self.domain,
             bank=self.bank,
             iteration=it.index,
-            extra={},
+            extra={
+                "error_estimate": self.error,
+                "mixture": self._mixture,
+                "trajectory_status": it.trajectory.attrs.get("status"),
+            },
             dedup_tol=self._dedup_tol(),
         )
 
@@ -739,7 +811,17 @@ class Study:
             "t_end_s": float(it.trajectory.t[-1]),
             "fit_s": it.fit_s,
             "trajectory_s": it.trajectory_s,
-            **{k: attrs[k] for k in ("alt_mean_pct", "mach_mean_pct", "band_width") if k in attrs},
+            **{
+                k: attrs[k]
+                for k in (
+                    "alt_mean_pct",
+                    "mach_mean_pct",
+                    "band_width",
+                    "error_alt_pct",
+                    "error_mach_pct",
+                )
+                if k in attrs
+            },
             "stop_rule": self.config.stop.rule,
             "tolerance": self.config.stop.tolerance,
             "below": self.monitor.below,
@@ -818,7 +900,7 @@ class Study:
         if self._stop_requested.is_set():
             return StopDecision("stopped", "stopped on request")
         width = None if self.band is None else self.band.relative_width
-        state = LoopState(self.monitor, self.calls + in_flight, width)
+        state = LoopState(self.monitor, self.calls + in_flight, width, self.error)
         return decide(self.stop_rule, state, self.config.stop)
 
     def _run_active(self) -> StopDecision:

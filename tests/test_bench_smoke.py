@@ -100,7 +100,7 @@ def test_robustness_bench_writes_valid_files(
     assert "cheapest direct RK45" in printed and "75 exact calls" not in printed
     assert (tmp_path / "robustness.png").stat().st_size > 0
     robustness = load_robustness(tmp_path / "robustness.json")  # the report's schema check
-    assert list(robustness.strategies) == ["gp", "random", "none"]
+    assert list(robustness.strategies) == ["gp", "goal", "random", "none"]
     doc = json.loads((tmp_path / "robustness.json").read_text())
     assert doc["reference_exact_calls"] >= doc["reference_rhs_evaluations"] > 0
     assert doc["settings"]["checkpoints"] == [20, 22]  # nothing beyond the budget
@@ -108,7 +108,7 @@ def test_robustness_bench_writes_valid_files(
     assert [r["rtol"] for r in doc["direct"]["rows"]] == [1e-3, 1e-4, 1e-5]
     assert set(doc["strategies"]["gp"]["calls_to_accuracy"]) == {"0.1", "0.01", "0.001"}
     assert doc["stagnation"]["n_runs"] == 1
-    assert {r["strategy"] for r in doc["runs"]} == {"gp", "random", "none", "gp-stagnation"}
+    assert {r["strategy"] for r in doc["runs"]} == {"gp", "goal", "random", "none", "gp-stagnation"}
     with (tmp_path / "robustness.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert rows and set(rows[0]) == {

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import pytest
 from short_study import short_config
@@ -57,13 +59,18 @@ def failing_every(n, failure_class):
     return function
 
 
-def test_permanent_failures_are_stored_and_dropped():
+def test_permanent_failures_are_stored_dropped_and_logged(caplog):
     cfg = config(stop={"budget": 30})
     study = Study(cfg, LocalEvaluator(failing_every(7, FailureClass.PERMANENT)))
-    summary = study.run()
+    with caplog.at_level(logging.WARNING, logger="altraj.orchestrator.study"):
+        summary = study.run()
     failed = [r for r in study.record.doe if not r.ok]
     assert summary.failed_calls == len(failed) > 0
     assert all(r.failure_class == "permanent" and r.log_tail == "residual 1e9" for r in failed)
+    # the orchestrator logs every failed job with its class and message (issue 16, item 10)
+    lines = [m for m in caplog.messages if m.startswith("job ") and " failed (" in m]
+    assert len(lines) == len(failed)
+    assert all("(permanent)" in m and m.endswith(": solver diverged") for m in lines)
     Z, Y = study.record.ok_arrays()
     assert np.isfinite(Y).all() and len(Z) == summary.exact_calls - len(failed)
 

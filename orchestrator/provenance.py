@@ -3,8 +3,8 @@
 :func:`collect` returns a plain JSON-able dict: the altraj version, the git commit
 when altraj runs from a checkout (``None`` from an installed wheel), the Python,
 numpy, scipy, h5py, pydantic and eclipse-zenoh versions, the host, and a hash of the
-study config. Adapter names and versions are per result (they come with each
-evaluation) and have their own place, ``adapters`` (filled by the adapter side).
+study config. Which adapter computed a result is recorded per result, in the DoE's
+``adapter`` column (docs/store.md), not here.
 """
 
 from __future__ import annotations
@@ -79,7 +79,6 @@ def collect(config_json: str) -> dict[str, Any]:
         "platform": platform.platform(),
         "host": platform.node(),
         "config_hash": config_hash(config_json),
-        "adapters": {},  # adapter name -> version, per result (filled by the adapter side)
     }
 
 
@@ -95,5 +94,4 @@ def updated(previous: dict[str, Any], config_json: str) -> dict[str, Any]:
     keys = ("altraj", "git_commit", "config_hash")
     if any(last.get(k) != current[k] for k in keys):
         earlier.append(last)
-    current["adapters"] = {**last.get("adapters", {}), **current["adapters"]}
     return {**current, "earlier": earlier} if earlier else current

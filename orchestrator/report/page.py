@@ -113,13 +113,11 @@ def provenance_rows(provenance: dict[str, Any], config_json: str) -> list[tuple[
         )
         if provenance.get(key)
     )
-    adapters = provenance.get("adapters") or {}
     rows = [
         ("altraj", f"{provenance.get('altraj')} (git {provenance.get('git_commit') or 'none'})"),
         ("dependencies", versions),
         ("host", f"{provenance.get('host')} ({provenance.get('platform')})"),
         ("config hash", f"{config_hash(config_json)} (recorded {provenance.get('config_hash')})"),
-        ("adapters", ", ".join(f"{k} {v}" for k, v in adapters.items()) or "not recorded"),
     ]
     if provenance.get("earlier"):
         rows.append(("earlier runs", f"{len(provenance['earlier'])} with other code or config"))

@@ -7,7 +7,7 @@ message received (status snapshots and progress events, as on the wire).
 Exits on Ctrl-C / SIGTERM, or after a progress event ``finished`` (having drawn the
 finished study). The view fits 100 columns: the dispatcher's job counters, the GPs'
 largest standard deviation per output, the stop rule's progress, the rate of exact
-calls and the ETA to the stop the stagnation trend predicts and to the budget.
+calls and the ETA to the stop the rule's trend predicts and to the budget.
 """
 
 from __future__ import annotations

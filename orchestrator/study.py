@@ -54,7 +54,6 @@ from altraj.orchestrator.core.doe import adapted_lhs
 from altraj.orchestrator.core.dynamics import TrimmedDynamics
 from altraj.orchestrator.core.error_estimate import ErrorEstimate, surrogate_error
 from altraj.orchestrator.core.failures import avoid_mask
-from altraj.orchestrator.core.forecast import predicted_stop_calls
 from altraj.orchestrator.core.gp import GPBank
 from altraj.orchestrator.core.infill import (
     dedup_tolerance,
@@ -73,7 +72,7 @@ from altraj.orchestrator.core.plausibility import (
     default_bounds,
     outlier_reason,
 )
-from altraj.orchestrator.core.stop_rules import LoopState, decide, make_stop_rule
+from altraj.orchestrator.core.stop_rules import LoopState, StopHistory, decide, make_stop_rule
 from altraj.orchestrator.core.stopping import StagnationMonitor, StopDecision
 from altraj.orchestrator.core.strategies import STRATEGIES, InfillContext
 from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
@@ -830,19 +829,17 @@ class Study:
         }
 
     def _predicted_stop(self) -> int | None:
-        """Exact calls at which the stagnation rule is expected to stop (None: no trend,
-        or the rule has no stagnation part); see :mod:`altraj.orchestrator.core.forecast`."""
-        stop = self.config.stop
-        if "stagnation" not in stop.rule:
-            return None
+        """Exact calls at which the stop rule is expected to hold (None: no trend); each
+        rule forecasts from its own measure (:meth:`StopRule.forecast`)."""
         its = self.record.iterations
-        return predicted_stop_calls(
-            [i.n_calls for i in its],
-            [i.change for i in its],
-            stop.tolerance,
-            self.monitor.below,
-            stop.patience,
-            stop.budget,
+        return self.stop_rule.forecast(
+            StopHistory(
+                calls=[i.n_calls for i in its],
+                changes=[i.change for i in its],
+                attrs=[i.trajectory.attrs for i in its],
+                below=self.monitor.below,
+                budget=self.config.stop.budget,
+            )
         )
 
     # -- drivers --------------------------------------------------------------------------

@@ -1,7 +1,9 @@
-"""A forecast of when the stagnation rule will stop a study (for progress and ETA).
+"""A forecast of when a stop rule will stop a study (for progress and ETA).
 
-The stagnation measure c_n (:mod:`altraj.orchestrator.core.stopping`) of an active
-study decays roughly geometrically with the exact calls spent. A least-squares line
+A rule's measure c_n (the stagnation change, :mod:`altraj.orchestrator.core.stopping`;
+the band's relative width; the estimated error) of an active study decays roughly
+geometrically with the exact calls spent; each rule applies this forecast to its own
+measure (:meth:`altraj.orchestrator.core.stop_rules.StopRule.forecast`). A least-squares line
 through log10(c) against the calls of the last ``FIT_POINTS`` iterations with a
 finite change gives the calls at which c reaches the tolerance; the rule then needs
 ``patience`` more iterations below it, at the recent calls per iteration. This is a
@@ -29,11 +31,13 @@ def predicted_stop_calls(
     patience: int,
     budget: int,
 ) -> int | None:
-    """Exact calls at which the stagnation rule is expected to stop the study.
+    """Exact calls at which the measure is expected to stay below ``tolerance``.
 
-    ``calls[k]`` and ``changes[k]`` are the calls spent and the change (None or inf
-    while undefined) at iteration k; ``below`` is how many of the latest changes in a
-    row were below ``tolerance``. Returns None when no decreasing trend is seen."""
+    ``calls[k]`` and ``changes[k]`` are the calls spent and the measure (None or inf
+    while undefined) at iteration k; ``below`` is how many of the latest values in a
+    row were below ``tolerance`` and ``patience`` how many the rule needs (0 for a rule
+    that holds at the first value below). Returns None when no decreasing trend is
+    seen."""
     pairs = [
         (float(n), float(c))
         for n, c in zip(calls, changes, strict=True)

@@ -15,10 +15,12 @@ registers itself with ``@STOP_RULES.register("name")``; the loop needs no edit.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from altraj.orchestrator.config import StopConfig
+from altraj.orchestrator.core.forecast import predicted_stop_calls
 from altraj.orchestrator.core.registry import Registry
 from altraj.orchestrator.core.stopping import StagnationMonitor, StopDecision
 
@@ -39,9 +41,25 @@ class LoopState:
     error: Any = None
 
 
+@dataclass(frozen=True)
+class StopHistory:
+    """A study's iterations as a rule's :meth:`StopRule.forecast` reads them, oldest
+    first: the exact calls after each, its stagnation change (None or inf while
+    undefined) and its trajectory attrs (``band_width``, ``error_alt_pct``,
+    ``error_mach_pct`` when computed); ``below`` is the stagnation monitor's current run
+    of changes below tolerance."""
+
+    calls: Sequence[int]
+    changes: Sequence[float | None]
+    attrs: Sequence[Mapping[str, Any]]
+    below: int
+    budget: int
+
+
 class StopRule(ABC):
     """One stop condition. ``needs_band`` / ``needs_error_estimate`` tell the loop what
-    to compute each iteration for it."""
+    to compute each iteration for it; :meth:`forecast` says when it is expected to hold
+    (progress lines and the monitor's ETA)."""
 
     name: ClassVar[str]
     needs_band: ClassVar[bool] = False
@@ -53,6 +71,16 @@ class StopRule(ABC):
     @abstractmethod
     def met(self, state: LoopState) -> str | None:
         """Why the condition holds (one line), or None to carry on."""
+
+    def forecast(self, history: StopHistory) -> int | None:
+        """Exact calls at which the rule is expected to hold (at most the budget), or
+        None when it cannot tell (:mod:`altraj.orchestrator.core.forecast`)."""
+        return None
+
+
+def _crossing(history: StopHistory, values: Sequence[float | None], tolerance: float) -> int | None:
+    """When a measure decaying with the calls reaches ``tolerance`` (no patience)."""
+    return predicted_stop_calls(history.calls, values, tolerance, 0, 0, history.budget)
 
 
 STOP_RULES: Registry[StopRule] = Registry("stop rule")
@@ -69,6 +97,16 @@ class Stagnation(StopRule):
         return (
             f"trajectory stagnated: change {monitor.last_change:.3g} below tolerance "
             f"{monitor.tolerance:.3g} for {monitor.below} iterations in a row"
+        )
+
+    def forecast(self, history: StopHistory) -> int | None:
+        return predicted_stop_calls(
+            history.calls,
+            history.changes,
+            self.config.tolerance,
+            history.below,
+            self.config.patience,
+            history.budget,
         )
 
 
@@ -95,6 +133,10 @@ class NarrowBand(StopRule):
             "(relative width of h and Mach)"
         )
 
+    def forecast(self, history: StopHistory) -> int | None:
+        widths = [a.get("band_width") for a in history.attrs]
+        return _crossing(history, widths, self.config.band_tolerance)
+
 
 @STOP_RULES.register("error")
 class ErrorBelowTolerance(StopRule):
@@ -115,6 +157,14 @@ class ErrorBelowTolerance(StopRule):
             f"estimated mean error of h {pct[0]:.3g} % and Mach {pct[1]:.3g} % below "
             f"{tol:.3g} % at {confidence:.0%} confidence"
         )
+
+    def forecast(self, history: StopHistory) -> int | None:
+        def worst(attrs: Mapping[str, Any]) -> float | None:  # both must be below
+            if "error_alt_pct" not in attrs or "error_mach_pct" not in attrs:
+                return None
+            return max(float(attrs["error_alt_pct"]), float(attrs["error_mach_pct"]))
+
+        return _crossing(history, [worst(a) for a in history.attrs], self.config.error_tolerance)
 
 
 class AllOf(StopRule):
@@ -137,6 +187,11 @@ class AllOf(StopRule):
                 return None
             messages.append(message)
         return " and ".join(messages)
+
+    def forecast(self, history: StopHistory) -> int | None:
+        """The latest of the parts' forecasts (all must hold); None if any part has none."""
+        parts = [rule.forecast(history) for rule in self.rules]
+        return None if any(p is None for p in parts) else max(parts)  # type: ignore[type-var]
 
 
 def rule_names(rule: str) -> list[str]:

@@ -19,6 +19,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from altraj.bench.options import comma_list
 from altraj.bench.timing import machine, machine_line, progress
 from altraj.common.errors import UserError
 
@@ -32,13 +33,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", default="0,1,2,3,4", help="comma-separated study seeds")
     parser.add_argument("--budget", type=int, help="override the scenarios' call budget")
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
-
-
-def _names(text: str, what: str) -> list[str]:
-    names = [part.strip() for part in text.split(",") if part.strip()]
-    if not names:
-        raise UserError(f"{what} must not be empty")
-    return names
 
 
 def one_study(config: Any, reference: Any) -> dict[str, Any]:
@@ -67,10 +61,10 @@ def run(args: argparse.Namespace) -> int:
     from altraj.orchestrator.reference import cached_reference
     from altraj.orchestrator.scenarios import load_scenario
 
-    scenarios = _names(args.scenarios, "--scenarios")
-    policies = _names(args.policies, "--policies")
+    scenarios = comma_list(args.scenarios, "--scenarios")
+    policies = comma_list(args.policies, "--policies")
     try:
-        seeds = [int(s) for s in _names(args.seeds, "--seeds")]
+        seeds = [int(s) for s in comma_list(args.seeds, "--seeds")]
     except ValueError:
         raise UserError(f"--seeds: comma-separated integers, got {args.seeds!r}") from None
     rows = []

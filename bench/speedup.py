@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from altraj.bench.options import comma_list
 from altraj.bench.timing import machine
 from altraj.common.errors import UserError
 from altraj.common.processes import python_command
@@ -49,21 +50,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
 
 
-def _parse_list(text: str, what: str) -> list[str]:
-    items = [part.strip() for part in text.split(",") if part.strip()]
-    if not items:
-        raise UserError(f"{what} must not be empty")
-    return items
-
-
 def run(args: argparse.Namespace) -> int:
     """Reference estimate, then every (workers, mode) run; print the table."""
     from altraj.orchestrator.reference import compute_reference, save_reference
 
     if not args.cost >= 0:
         raise UserError(f"--cost must be >= 0 seconds, got {args.cost}")
-    workers = [int(n) for n in _parse_list(args.workers, "--workers")]
-    modes = _parse_list(args.modes, "--modes")
+    workers = [int(n) for n in comma_list(args.workers, "--workers")]
+    modes = comma_list(args.modes, "--modes")
     if any(n < 1 for n in workers) or any(m not in MODES for m in modes):
         raise UserError(f"--workers takes counts >= 1, --modes takes {', '.join(MODES)}")
     config = _config(args.config, None, args.budget)

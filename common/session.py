@@ -28,7 +28,6 @@ import signal
 import sys
 import threading
 import time
-import tomllib
 from pathlib import Path
 from types import FrameType
 from typing import Any, Literal
@@ -38,6 +37,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from altraj.common.errors import UserError
 from altraj.common.keys import PREFIX, check_name
+from altraj.common.toml_files import read_toml
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
@@ -243,12 +243,7 @@ def _acl_subjects(name: str, role: AclRole) -> list[dict[str, Any]]:
 
 def load_acl(path: Path) -> AclConfig:
     """Read an ACL TOML file (docs/security.md), raising :class:`TransportError` if bad."""
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise TransportError(f"--acl {path}: no such file") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise TransportError(f"--acl {path}: cannot read it as TOML: {exc}") from None
+    data = read_toml(path, "--acl", TransportError)
     try:
         return AclConfig.model_validate(data)
     except ValidationError as exc:

@@ -8,12 +8,12 @@ all of them build the adapter, and name it, the same way.
 from __future__ import annotations
 
 import argparse
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from altraj.common.errors import UserError
+from altraj.common.toml_files import read_toml
 from altraj.worker.adapters.base import Adapter
 from altraj.worker.adapters.registry import UnknownAdapterError, adapter_identity, load_adapter
 
@@ -50,13 +50,7 @@ class AdapterSpec:
 
 def options_from_file(path: Path) -> dict[str, Any]:
     """The ``[adapter]`` table of a TOML file (one-line UserError if unreadable)."""
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise UserError(f"--adapter-config {path}: no such file") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise UserError(f"--adapter-config {path}: cannot read it as TOML: {exc}") from None
-    table = data.get("adapter")
+    table = read_toml(path, "--adapter-config").get("adapter")
     if not isinstance(table, dict):
         raise UserError(f"--adapter-config {path}: needs an [adapter] table")
     return table

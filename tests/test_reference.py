@@ -61,6 +61,11 @@ def test_reference_out_and_plot(tmp_path, capsys):
         ("[integrator]\nrtol = 2\n", "integrator.rtol"),
         ("[control]\nfar = [0.5]\nfar_times_s = [0.0]\n", "control.far"),
         ("not toml at all [", "not valid TOML"),
+        # scenario values that cannot fly (tests/test_vehicle.py)
+        ("[initial]\naltitude_m = 100000.0\n", "initial.altitude_m"),
+        ("[initial]\nmach = 50.0\n", "initial.mach"),
+        ("[domain]\naltitude_m = [15000.0, 120000.0]\n", "atmosphere"),
+        ("[vehicle]\ndry_cg_x_fraction = 5.0\n", "cannot be trimmed"),
     ],
 )
 def test_bad_config_is_one_line_exit_2(tmp_path, capsys, toml, expected):

@@ -89,20 +89,3 @@ def test_bad_pinned_vehicles_are_adapter_config_errors():
     assert "unknown field" in str(info.value) and "\n" not in str(info.value)
     with pytest.raises(AdapterConfigError):
         load_adapter("representative", {"vehicle": {"dry_mass_kg": -5.0}})
-
-
-@pytest.mark.parametrize(
-    ("text", "word"),
-    [
-        ("[initial]\naltitude_m = 100000.0\n", "initial.altitude_m"),
-        ("[initial]\nmach = 50.0\n", "initial.mach"),
-        ("[domain]\naltitude_m = [15000.0, 120000.0]\n", "atmosphere"),
-        ("[vehicle]\ndry_cg_x_fraction = 5.0\n", "cannot be trimmed"),
-    ],
-)
-def test_scenario_values_that_cannot_fly_fail_in_one_line(tmp_path, capsys, text, word):
-    path = tmp_path / "bad.toml"
-    path.write_text(text)
-    assert main(["reference", "--config", str(path)]) == 2
-    err = capsys.readouterr().err.strip()
-    assert "\n" not in err and word in err

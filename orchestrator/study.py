@@ -782,14 +782,28 @@ class Study:
         return z_k[~avoid], variance[~avoid]
 
     def _select(self, it: IterationRecord) -> NDArray[np.float64]:
+        """Sync: the strategy's own points (or ``infill.points_per_iteration`` of them),
+        at most what the budget leaves."""
+        k = self.config.infill.points_per_iteration
+        room = max(self.config.stop.budget - self.calls, 0)
+        return self._choose(it, k or None, room)
+
+    def _choose(
+        self, it: IterationRecord, k: int | None, room: int | None = None
+    ) -> NDArray[np.float64]:
+        """The strategy's pick among the candidates of ``it``: ``k`` points of its batch
+        rule, or (``k`` None) as many as it picks itself; the farthest candidate when it
+        picks none of at least one asked for; at most ``room``; re-trimmed where they
+        lie on the trajectory."""
         t, z_k, variance = self._candidates(it)
         context = self._infill_context(it, z_k, variance)
-        k = self.config.infill.points_per_iteration
-        chosen = self.strategy.select_batch(context, k) if k else self.strategy.select(context)
+        if k is None:
+            chosen = self.strategy.select(context)
+        else:
+            chosen = self.strategy.select_batch(context, k)
         chosen = np.asarray(chosen).reshape(-1, 6)
-        if len(chosen) == 0:
+        if len(chosen) == 0 and k != 0:
             chosen = self._farthest(context)
-        room = max(self.config.stop.budget - self.calls, 0)
         return self._on_trajectory(it, t, z_k, chosen[:room])
 
     def _farthest(self, context: InfillContext) -> NDArray[np.float64]:
@@ -936,7 +950,7 @@ class Study:
                 k = min(self._wait_for_idle_slot(), room)
                 if k == 0:
                     continue  # stop requested: the next decision says so
-            points = self._select_batch(it, k) if k else np.empty((0, 6))
+            points = self._choose(it, k) if k else np.empty((0, 6))
             if len(points) == 0 and not self.record.pending and not self._reevaluate:
                 self._append_iteration(it)
                 return StopDecision("exhausted", "every candidate repeats a known point")
@@ -957,14 +971,6 @@ class Study:
             mapping[job_id] = original
         self._append_iteration(it)
         self._send(it.selected_job_ids)
-
-    def _select_batch(self, it: IterationRecord, k: int) -> NDArray[np.float64]:
-        t, z_k, variance = self._candidates(it)
-        context = self._infill_context(it, z_k, variance)
-        chosen = np.asarray(self.strategy.select_batch(context, k)).reshape(-1, 6)
-        if len(chosen) == 0 and k > 0:
-            chosen = self._farthest(context)
-        return self._on_trajectory(it, t, z_k, chosen)
 
     def _wait_for_idle_slot(self) -> int:
         """Block until the evaluator has an idle slot (its count) or a stop is requested (0)."""

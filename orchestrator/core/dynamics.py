@@ -26,11 +26,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from altraj.common.atmosphere import atmosphere as standard_atmosphere
+from altraj.common.domain import IDX_CD, IDX_CL, IDX_FAR, IDX_MDOT
 from altraj.orchestrator.config import StudyConfig
 from altraj.orchestrator.core.aero import AeroProvider
 from altraj.orchestrator.core.control import Guidance
@@ -45,6 +47,9 @@ N_STATE = 5
 IDX_R, IDX_V, IDX_GAMMA, IDX_MASS, IDX_DOWNRANGE = range(N_STATE)
 STATE_NAMES: tuple[str, ...] = ("r", "v", "gamma", "m", "downrange")
 STATE_UNITS: tuple[str, ...] = ("m", "m/s", "rad", "kg", "m")
+
+Value = TypeVar("Value", float, NDArray[np.float64])
+"""A float (one right-hand side) or an array of them (many rows)."""
 
 Atmosphere = Callable[[float], tuple[float, float, float, float]]
 """h [m] -> (T [K], p [Pa], rho [kg/m^3], a [m/s]); by default the scalar US 1976
@@ -140,16 +145,84 @@ class TrimmedDynamics:
         guess = self.trim_state.delta_deg
         z = self._clamped(h, mach, alpha, 0.0 if guess is None else guess, far, m_prop)
         cd, cl, _, mdot_air = self.trim.solve(t, z, self.trim_state).tolist()
-        qs = 0.5 * rho * v * v * self.area_m2
-        g = MU_EARTH_M3_S2 / (r * r)
         sin_g, cos_g = math.sin(gamma), math.cos(gamma)
-        xdot = np.array(
+        rates = _rates(r, v, sin_g, cos_g, m, far, rho, self.area_m2, cd, cl, mdot_air)
+        return np.array(rates), z[0]
+
+    def aero_inputs_rows(
+        self, t: NDArray[np.float64], x: NDArray[np.float64], delta_deg: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(z (k, 6) clamped onto the domain, rho (k,) [kg/m^3]) at times t (k,) [s],
+        states x (k, 5) and elevator settings delta_deg (k,) [deg]: :meth:`aero_input`
+        for many rows (the atmosphere is called once per distinct altitude)."""
+        h = x[:, IDX_R] - R_EARTH_M
+        levels, where = np.unique(h, return_inverse=True)
+        atm = np.array([self.atmosphere(level)[2:] for level in levels.tolist()])[where]
+        rho, a = atm[:, 0], atm[:, 1]
+        z = np.column_stack(
             [
-                v * sin_g,
-                -qs * cd / m - g * sin_g,
-                qs * cl / (m * v) - g * cos_g / v + v * cos_g / r,
-                -far * mdot_air,
-                R_EARTH_M * v * cos_g / r,
+                h,
+                x[:, IDX_V] / a,
+                self.guidance.pitch_deg.evaluate(t) - np.degrees(x[:, IDX_GAMMA]),
+                delta_deg,
+                self.guidance.far.evaluate(t),
+                x[:, IDX_MASS] - self.dry_mass_kg,
             ]
         )
-        return xdot, z[0]
+        (h_lo, h_hi), (m_lo, m_hi), (a_lo, a_hi) = self.bounds
+        p_lo, p_hi = self.propellant_bounds
+        lower = np.array([h_lo, m_lo, a_lo, -np.inf, -np.inf, p_lo])
+        upper = np.array([h_hi, m_hi, a_hi, np.inf, np.inf, p_hi])
+        return np.clip(z, lower, upper), rho
+
+    def rates_rows(
+        self,
+        x: NDArray[np.float64],
+        z: NDArray[np.float64],
+        y: NDArray[np.float64],
+        rho: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        """x' (k, 5) at states x (k, 5) with aero inputs z (k, 6) (for far), outputs
+        y (k, 4) and densities rho (k,): the right-hand side with the outputs given
+        (no trim), the same equations as :meth:`rhs`."""
+        gamma = x[:, IDX_GAMMA]
+        rates = _rates(
+            x[:, IDX_R],
+            x[:, IDX_V],
+            np.sin(gamma),
+            np.cos(gamma),
+            x[:, IDX_MASS],
+            z[:, IDX_FAR],
+            rho,
+            self.area_m2,
+            y[:, IDX_CD],
+            y[:, IDX_CL],
+            y[:, IDX_MDOT],
+        )
+        return np.column_stack(rates)
+
+
+def _rates(
+    r: Value,
+    v: Value,
+    sin_g: Value,
+    cos_g: Value,
+    m: Value,
+    far: Value,
+    rho: Value,
+    area: float,
+    cd: Value,
+    cl: Value,
+    mdot_air: Value,
+) -> tuple[Value, ...]:
+    """The five state rates (module docstring) from floats or equally shaped arrays
+    (arithmetic only, so that the scalar and the row-wise paths share one formula)."""
+    qs = 0.5 * rho * v * v * area
+    g = MU_EARTH_M3_S2 / (r * r)
+    return (
+        v * sin_g,
+        -qs * cd / m - g * sin_g,
+        qs * cl / (m * v) - g * cos_g / v + v * cos_g / r,
+        -far * mdot_air,
+        R_EARTH_M * v * cos_g / r,
+    )

@@ -12,11 +12,15 @@ with A = df/dx and B = df/dy the Jacobians of the *trimmed* right-hand side
 f(t, x; y) (:class:`~altraj.orchestrator.core.dynamics.TrimmedDynamics`): an error in
 Cm moves the trimmed elevator by -e_Cm / (dCm/ddelta) (implicit function theorem),
 which changes CD, CL and mdot_air through their own delta dependence. Both
-Jacobians are taken by forward differences of the real trimmed right-hand side
-(trim tightened to :data:`FD_TRIM_TOL_DEG`), B by offsetting the provider's outputs,
-so that the Cm-through-the-trim path is differentiated exactly as the dynamics use
-it, whatever the physics (Cangelosi & Heinkenschloss, SIAM J. Sci. Comput. 2025,
-Sec. 3: sensitivities of the states to the surrogate outputs along the trajectory).
+Jacobians come from forward differences of the dynamics' own right-hand side at a
+*given* elevator (:meth:`TrimmedDynamics.rates_rows`) and of the trim residual Cm,
+with the trim differentiated by the implicit function theorem (:func:`_jacobians`):
+the derivatives of differencing the re-trimmed right-hand side, without re-trimming
+per perturbation, and every perturbed row of every node in one provider evaluation.
+The nodes are trimmed together (:meth:`ElevatorTrim.solve_rows`). Whatever the
+physics inside the dynamics, the Cm-through-the-trim path is differentiated as the
+dynamics use it (Cangelosi & Heinkenschloss, SIAM J. Sci. Comput. 2025, Sec. 3:
+sensitivities of the states to the surrogate outputs along the trajectory).
 
 Discretisation. On nodes t_0 = 0 < ... < t_N = t_end spaced at most
 :data:`NODE_SPACING_S` apart, e is represented by its values e_k = e(z(t_k)),
@@ -37,14 +41,15 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from functools import cache, lru_cache
 from itertools import pairwise
 
 import numpy as np
 from numpy.typing import NDArray
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from altraj.common.atmosphere import atmosphere as standard_atmosphere
-from altraj.common.domain import N_Y
+from altraj.common.domain import IDX_CD, IDX_CL, IDX_CM, IDX_DELTA, IDX_MDOT, N_Y
 from altraj.orchestrator.config import StudyConfig
 from altraj.orchestrator.core.aero import AeroProvider
 from altraj.orchestrator.core.calibration import HyperparameterMixture, mixture_covariance
@@ -65,9 +70,11 @@ NODE_SPACING_S = 4.0
 """Largest spacing of the linearisation nodes [s] (module docstring). On the default
 ascent 4 s and 2 s give sensitivities of the final state equal to 1e-4 (relative)."""
 FD_TRIM_TOL_DEG = 1e-9
-"""Trim tolerance [deg] while differencing: far below the elevator shift of any step
-(>= 1e-6 deg), loose enough that the warm-started Newton trim converges without a
-bracketing fallback (1e-11 sent a quarter of the trims to Brent's method)."""
+"""Trim tolerance [deg] at the nodes (the linearisation point; the derivatives do not
+difference trims, :func:`_jacobians`)."""
+DELTA_STEP_DEG = 1e-5
+"""Forward-difference step of the elevator [deg] (trim slope and df/ddelta): ~1e-6 of
+its range, as :data:`STATE_STEPS` are of the states."""
 STATE_STEPS = np.array([1.0, 1e-3, 1e-7, 1e-3, 1.0])
 """Forward-difference steps of r [m], v [m/s], gamma [rad], m [kg], downrange [m]:
 ~1e-7 of each state's size on an ascent (relative truncation ~1e-6)."""
@@ -95,17 +102,10 @@ class Linearisation:
     values: Array
 
 
-class _OffsetProvider:
-    """A provider whose outputs are ``inner``'s plus a constant offset (4,) (for B)."""
-
-    def __init__(self, inner: AeroProvider, offset: Array) -> None:
-        self.inner, self.offset = inner, offset
-
-    def evaluate(self, z: Array) -> Array:
-        return self.inner.evaluate(z) + self.offset
-
-    def pitching_moment(self, z: Array) -> Array:
-        return self.inner.pitching_moment(z) + self.offset[2]
+@cache
+def _blas_threads() -> ThreadpoolController:
+    """One controller per process: building one scans the loaded libraries (~2 ms)."""
+    return ThreadpoolController()
 
 
 def _nodes(t: Array, spacing: float) -> Array:
@@ -154,28 +154,10 @@ def linearise(
     else:
         f_steps = np.array([dynamics.rhs(t, x)[0] for t, x in zip(t_steps, x_steps, strict=True)])
         x_nodes = _hermite(t_steps, x_steps, f_steps, nodes)
-    n = len(nodes)
-    A = np.empty((n, N_STATE, N_STATE))
-    B = np.empty((n, N_STATE, N_Y))
-    z_nodes = np.empty((n, 6))
-    out_steps = OUTPUT_STEP_REL * np.asarray(output_scale, dtype=float)
-    shifted = [
-        TrimmedDynamics(tight, _OffsetProvider(provider, np.eye(N_Y)[j] * out_steps[j]), atmosphere)
-        for j in range(N_Y)
-    ]
-    for i, (t, x) in enumerate(zip(nodes, x_nodes, strict=True)):
-        f0, z0 = dynamics.rhs(t, x)
-        z_nodes[i] = z0
-        trim = dataclasses.replace(dynamics.trim_state)
-        for c in range(N_STATE):
-            dynamics.trim_state = dataclasses.replace(trim)
-            A[i, :, c] = (dynamics.rhs(t, x + np.eye(N_STATE)[c] * STATE_STEPS[c])[0] - f0) / (
-                STATE_STEPS[c]
-            )
-        for j, dyn in enumerate(shifted):
-            dyn.trim_state = dataclasses.replace(trim)
-            B[i, :, j] = (dyn.rhs(t, x)[0] - f0) / out_steps[j]
-        dynamics.trim_state = trim
+    guess = np.interp(nodes, t_steps, trajectory.z[:, IDX_DELTA])
+    z_nodes = dynamics.aero_inputs_rows(nodes, x_nodes, guess)[0]
+    dynamics.trim.solve_rows(nodes, z_nodes, DELTA_STEP_DEG)
+    A, B = _jacobians(dynamics, provider, nodes, x_nodes, z_nodes[:, IDX_DELTA], output_scale)
     S = _propagate(nodes, A, B)
     h = x_nodes[:, IDX_R] - R_EARTH_M
     a = np.array([atmosphere(v)[3] for v in h])
@@ -187,34 +169,94 @@ def linearise(
     return Linearisation(nodes, x_nodes, z_nodes, S, np.stack([rows_h, rows_mach]), values)
 
 
+def _jacobians(
+    dynamics: TrimmedDynamics,
+    provider: AeroProvider,
+    t: Array,
+    x: Array,
+    delta: Array,
+    output_scale: Array,
+) -> tuple[Array, Array]:
+    """A = df/dx (N, 5, 5) and B = df/dy (N, 5, 4) of the trimmed right-hand side at the
+    nodes t (N,), states x (N, 5) and trimmed elevator delta (N,) [deg].
+
+    With g(x, delta) = Cm(z(x, delta)) the trim residual and f~(x, delta, y) the
+    right-hand side at a given delta, the trimmed f(x, e) = f~(x, delta*(x, e), mu + e)
+    has, by the implicit function theorem (g + e_Cm = 0 along delta*),
+
+        A = df~/dx - df~/ddelta (dg/dx) / (dg/ddelta),
+        B_j = df~/dy_j (CD, CL, mdot_air),  B_Cm = -df~/ddelta / (dg/ddelta).
+
+    df~/dx, df~/ddelta, dg/dx and dg/ddelta by forward differences (steps
+    :data:`STATE_STEPS`, :data:`DELTA_STEP_DEG`) with one provider evaluation of all
+    7N rows; df~/dy_j by forward differences of the rates alone (they are linear in
+    y). The same derivatives as differencing the re-trimmed right-hand side, without
+    re-trimming (and without its trim-tolerance noise)."""
+    n = len(t)
+    steps = np.concatenate([STATE_STEPS, [DELTA_STEP_DEG]])  # x columns, then delta
+    xs = np.repeat(x[None], len(steps) + 1, axis=0)  # (7, N, 5): base, then one per step
+    ds = np.repeat(delta[None], len(steps) + 1, axis=0)
+    for c in range(N_STATE):
+        xs[1 + c, :, c] += steps[c]
+    ds[-1] += DELTA_STEP_DEG
+    ts = np.tile(t, len(steps) + 1)
+    z, rho = dynamics.aero_inputs_rows(ts, xs.reshape(-1, N_STATE), ds.reshape(-1))
+    y = provider.evaluate(z)
+    f = dynamics.rates_rows(xs.reshape(-1, N_STATE), z, y, rho).reshape(len(steps) + 1, n, N_STATE)
+    g = y[:, IDX_CM].reshape(len(steps) + 1, n)
+    df = (f[1:] - f[0]) / steps[:, None, None]  # (6, N, 5): d f / d (x_c or delta)
+    dg = (g[1:] - g[0]) / steps[:, None]  # (6, N)
+    dg_ddelta, df_ddelta = dg[-1], df[-1]  # (N,), (N, 5)
+    A = np.transpose(df[:N_STATE], (1, 2, 0)) - np.einsum(
+        "ia,ic->iac", df_ddelta / dg_ddelta[:, None], dg[:N_STATE].T
+    )
+    B = np.empty((n, N_STATE, N_Y))
+    base_z, base_y, base_rho, base_f = z[:n], y[:n], rho[:n], f[0]
+    out_steps = OUTPUT_STEP_REL * np.asarray(output_scale, dtype=float)
+    for j in (IDX_CD, IDX_CL, IDX_MDOT):
+        shifted = base_y.copy()
+        shifted[:, j] += out_steps[j]
+        B[:, :, j] = (dynamics.rates_rows(x, base_z, shifted, base_rho) - base_f) / out_steps[j]
+    B[:, :, IDX_CM] = -df_ddelta / dg_ddelta[:, None]
+    return A, B
+
+
 def _propagate(t: Array, A: Array, B: Array) -> Array:
     """S (N, 5, N, 4): the variational equation's response at each node to unit output
-    errors at each node (hat functions), one RK4 step per interval (module docstring)."""
+    errors at each node (hat functions), one RK4 step per interval (module docstring).
+
+    The RK4 step of the linear equation is linear in the state and in the two hat
+    amplitudes of the interval: S_{i+1} = P_i S_i + G0_i e_i + G1_i e_{i+1}, with P_i
+    (5, 5), G0_i and G1_i (5, 4) the step applied to the identity (all intervals at
+    once, :func:`_rk4_linear`); then one (5, 5) x (5, 4N) product per interval."""
     n = len(t)
+    h = np.diff(t)[:, None, None]
+    A0, A1 = A[:-1], A[1:]
+    Am, Bm = 0.5 * (A0 + A1), 0.25 * (B[:-1] + B[1:])  # Bm: mid-interval forcing per hat
+    zero_a, zero_b = np.zeros_like(A0), np.zeros_like(Bm)
+    identity = np.broadcast_to(np.eye(N_STATE), A0.shape)
+    P = _rk4_linear(h, A0, Am, A1, identity, (zero_a, zero_a, zero_a))
+    G0 = _rk4_linear(h, A0, Am, A1, zero_b, (B[:-1], Bm, zero_b))
+    G1 = _rk4_linear(h, A0, Am, A1, zero_b, (zero_b, Bm, B[1:]))
     S = np.zeros((n, N_STATE, n, N_Y))
-    Y = np.zeros((N_STATE, n, N_Y))
-    zero = np.zeros((N_STATE, N_Y))
     for i in range(n - 1):
-        h = t[i + 1] - t[i]
-        m = i + 2  # blocks touched so far
-        A0, A1 = A[i], A[i + 1]
-        Am, Bm = 0.5 * (A0 + A1), 0.5 * (B[i] + B[i + 1])
-        y = Y[:, :m]
-        k1 = _rate(A0, y, i, B[i], zero)
-        k2 = _rate(Am, y + 0.5 * h * k1, i, 0.5 * Bm, 0.5 * Bm)
-        k3 = _rate(Am, y + 0.5 * h * k2, i, 0.5 * Bm, 0.5 * Bm)
-        k4 = _rate(A1, y + h * k3, i, zero, B[i + 1])
-        Y[:, :m] = y + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        S[i + 1] = Y
+        S[i + 1] = (P[i] @ S[i].reshape(N_STATE, -1)).reshape(N_STATE, n, N_Y)
+        S[i + 1, :, i] += G0[i]
+        S[i + 1, :, i + 1] += G1[i]
     return S
 
 
-def _rate(A: Array, Y: Array, i: int, forcing_i: Array, forcing_next: Array) -> Array:
-    """dY/dt = A Y + forcing on the hat functions of nodes i and i + 1."""
-    out = np.einsum("ab,bkj->akj", A, Y)
-    out[:, i] += forcing_i
-    out[:, i + 1] += forcing_next
-    return out
+def _rk4_linear(
+    h: Array, A0: Array, Am: Array, A1: Array, y: Array, forcing: tuple[Array, Array, Array]
+) -> Array:
+    """One classical RK4 step of y' = A(t) y + b(t) on every interval at once: A0, Am, A1
+    (K, 5, 5) and the forcing b (K, 5, c) at the start, middle and end, y (K, 5, c)."""
+    b0, bm, b1 = forcing
+    k1 = A0 @ y + b0
+    k2 = Am @ (y + 0.5 * h * k1) + bm
+    k3 = Am @ (y + 0.5 * h * k2) + bm
+    k4 = A1 @ (y + h * k3) + b1
+    return y + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
 @dataclass(frozen=True)
@@ -260,22 +302,30 @@ class ErrorEstimate:
         key = (confidence, draws, seed)
         if key in self._quantiles:
             return self._quantiles[key].copy()
-        rng = np.random.default_rng(seed)
+        normals = _standard_normals(seed, draws, len(self.t))
         out = np.empty(len(ESTIMATED))
-        with threadpool_limits(limits=1, user_api="blas"):
-            self._error_quantiles(rng, draws, confidence, out)
+        with _blas_threads().limit(limits=1, user_api="blas"):
+            for q in range(len(ESTIMATED)):
+                w, V = np.linalg.eigh(self.covariance[q])
+                root = V * np.sqrt(np.maximum(w, 0.0))  # dq = u @ root.T, u ~ N(0, I)
+                relative = (root / np.abs(self.values[:, q])[:, None]).T.astype(np.float32)
+                error = np.mean(np.abs(normals[q] @ relative), axis=1)
+                out[q] = 100.0 * np.quantile(error, confidence)
         self._quantiles[key] = out
         return out.copy()
 
-    def _error_quantiles(
-        self, rng: np.random.Generator, draws: int, confidence: float, out: Array
-    ) -> None:
-        for q in range(len(ESTIMATED)):
-            w, V = np.linalg.eigh(self.covariance[q])
-            root = V * np.sqrt(np.maximum(w, 0.0))
-            dq = rng.standard_normal((draws, len(w))) @ root.T
-            error = np.mean(np.abs(dq) / np.abs(self.values[:, q]), axis=1)
-            out[q] = 100.0 * np.quantile(error, confidence)
+
+@lru_cache(maxsize=4)
+def _standard_normals(seed: int, draws: int, n: int) -> NDArray[np.float32]:
+    """(2, draws, n) the standard normals of :meth:`ErrorEstimate.mean_error_pct` (the
+    stream of ``default_rng(seed)``, one block per estimated variable), read-only and
+    kept for the next estimate of the same size (drawing them cost more than the rest
+    of the quantile). Single precision: the products' rounding (~1e-7 relative) is far
+    below the quantile's Monte Carlo error (~1 / sqrt(draws))."""
+    rng = np.random.default_rng(seed)
+    out = np.stack([rng.standard_normal((draws, n)) for _ in ESTIMATED]).astype(np.float32)
+    out.flags.writeable = False
+    return out
 
 
 def propagate_covariance(lin: Linearisation, output_covariance: Array) -> Array:
@@ -305,5 +355,5 @@ def surrogate_error(
     the bank's means, output covariance of the hyperparameter ``mixture``
     (:mod:`altraj.orchestrator.core.calibration`; None: plug-in)."""
     lin = linearise(config, bank, trajectory, bank.output_scale)
-    with threadpool_limits(limits=1, user_api="blas"):
+    with _blas_threads().limit(limits=1, user_api="blas"):
         return estimate_error(lin, mixture_covariance(bank, mixture, lin.z))

@@ -36,6 +36,10 @@ from altraj.orchestrator.core.aero import AeroProvider
 WARM_EVALUATIONS = 5
 """Secant evaluations tried from the warm start before falling back on Brent's method."""
 
+ROW_NEWTON_STEPS = 8
+"""Newton steps tried on all rows together (:meth:`ElevatorTrim.solve_rows`) before the
+rows still open are trimmed one by one."""
+
 FIRST_CONVERGENCE_RATIO = 0.05
 """Assumed |step_1 / step_0| when predicting whether the second point is the last: the
 relative error of the carried-over slope between neighbouring right-hand sides."""
@@ -144,6 +148,36 @@ class ElevatorTrim:
         state.solves += 1
         state.evaluations += ev.calls
         return y
+
+    def solve_rows(self, t: NDArray[np.float64], z: NDArray[np.float64], step_deg: float) -> None:
+        """Trim many rows z (k, 6) at times t (k,) [s] in place (their delta column, which
+        holds the starting guesses) to ``tol_deg``: Newton steps with forward-difference
+        slopes (step ``step_deg`` [deg]) on all open rows together, one Cm evaluation of
+        2 x (open rows) per step; a row is accepted at delta + its Newton correction once
+        that correction is at most ``tol_deg`` (as :meth:`solve`). Rows that do not
+        converge in :data:`ROW_NEWTON_STEPS` steps, leave the range or meet a slope a
+        Newton step cannot divide by are trimmed one by one by :meth:`solve` (cold,
+        bracketed). Raises :class:`TrimError` as :meth:`solve`."""
+        open_rows = np.arange(len(z))
+        alone: list[int] = []
+        for _ in range(ROW_NEWTON_STEPS):
+            rows = z[open_rows]
+            shifted = rows.copy()
+            shifted[:, IDX_DELTA] += step_deg
+            cm = self.provider.pitching_moment(np.concatenate([rows, shifted]))
+            cm0, cm1 = cm[: len(rows)], cm[len(rows) :]
+            slope = (cm1 - cm0) / step_deg
+            usable = np.isfinite(slope) & (slope != 0.0)
+            proposal = rows[:, IDX_DELTA] - cm0 / np.where(usable, slope, 1.0)
+            failed = ~usable | (proposal < self.lo) | (proposal > self.hi)
+            done = ~failed & (np.abs(proposal - rows[:, IDX_DELTA]) <= self.tol)
+            z[open_rows[~failed], IDX_DELTA] = proposal[~failed]
+            alone.extend(open_rows[failed].tolist())
+            open_rows = open_rows[~failed & ~done]
+            if not len(open_rows):
+                break
+        for i in [*alone, *open_rows.tolist()]:
+            self.solve(float(t[i]), z[i : i + 1], TrimState())
 
     def _warm(
         self, ev: _Evaluations, state: TrimState

@@ -191,3 +191,24 @@ def test_injected_atmosphere_is_used():
     assert z[1] == 5.0
     assert xdot[1] == pytest.approx(-0.5 * 0.02 * 1500.0**2 * AREA * 0.02 / (DRY + 100.0))
     assert initial_state(CONFIG, isothermal)[1] == 300.0 * CONFIG.initial.mach
+
+
+def test_rows_path_is_the_scalar_right_hand_side():
+    """aero_inputs_rows + rates_rows at the trimmed delta give rhs's z and x' on every
+    row (clamped rows included), with nonzero forces so that every rate term counts."""
+    prov = toy_aero(cd=0.02, cl=0.05, mdot=3.0)
+    dyn = TrimmedDynamics(CONFIG, prov)
+    t = np.array([0.0, 40.0, 75.0, 10.0])
+    x = np.stack(
+        [
+            state(h=22_000.0, v=1500.0, gamma_deg=1.0),
+            state(h=25_000.0, v=1800.0, gamma_deg=1.5, m=DRY + 80.0),
+            state(h=31_000.0, v=2100.0, gamma_deg=-2.0, m=DRY + 40.0),
+            state(h=45_000.0, v=4000.0, gamma_deg=-20.0, m=DRY - 1.0),  # clamped
+        ]
+    )
+    scalar = [dyn.rhs(tk, xk) for tk, xk in zip(t, x, strict=True)]
+    z, rho = dyn.aero_inputs_rows(t, x, np.array([z[IDX_DELTA] for _, z in scalar]))
+    assert np.allclose(z, [z for _, z in scalar], rtol=1e-14, atol=1e-12)
+    rates = dyn.rates_rows(x, z, prov.evaluate(z), rho)
+    assert np.allclose(rates, [f for f, _ in scalar], rtol=1e-12, atol=1e-15)

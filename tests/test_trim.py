@@ -146,3 +146,16 @@ def test_only_rows_in_range_are_asked_for():
     ElevatorTrim(provider(cm), RANGE, TOL).solve(0.0, row(9.0), state)
     assert all(RANGE[0] <= d <= RANGE[1] for d in seen)
     assert all(math.isfinite(d) for d in seen)
+
+
+@pytest.mark.parametrize("cm", [linear, nonlinear])
+def test_rows_are_trimmed_together_to_the_scalar_roots(cm):
+    """solve_rows: every row at its root to the tolerance; a row whose Newton step
+    leaves the range from its guess (the nonlinear law's flat end) or whose guess is
+    NaN falls back on the one-row solve and still ends at its root."""
+    alphas = np.array([0.0, 2.0, 5.0, 8.0, 5.0])
+    z = np.vstack([row(a) for a in alphas])
+    z[:, IDX_DELTA] = [1.0, -3.0, 19.9, np.nan, -19.9]
+    ElevatorTrim(provider(cm), RANGE, TOL).solve_rows(np.zeros(len(z)), z, 1e-5)
+    expected = [root(cm, a) for a in alphas]
+    assert np.allclose(z[:, IDX_DELTA], expected, rtol=0.0, atol=10 * TOL)

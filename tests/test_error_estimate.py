@@ -100,3 +100,23 @@ def test_error_rule_stops_when_the_estimated_error_quantile_is_below_tolerance(c
         decision = decide(rule, LoopState(monitor, 30, None, estimate), config)
         assert (decision.reason == "error") is stops
     assert not decide(rule, LoopState(monitor, 30, None, None), config).stop
+
+
+def test_error_quantile_equals_the_double_precision_monte_carlo(case):
+    """mean_error_pct (cached single-precision normals) against the same draws of
+    default_rng(seed) in double precision, sample by sample: equal to rounding."""
+    _, _, lin = case
+    n = len(lin.t)
+    t = lin.t
+    C = np.stack([s**2 * np.exp(-0.5 * ((t[:, None] - t[None, :]) / 20.0) ** 2) for s in SCALE])
+    estimate = estimate_error(lin, 1e-6 * C + 1e-18 * np.eye(n))
+    rng = np.random.default_rng(3)
+    expected = []
+    for q in range(2):
+        w, V = np.linalg.eigh(estimate.covariance[q])
+        dq = rng.standard_normal((500, n)) @ (V * np.sqrt(np.maximum(w, 0.0))).T
+        error = np.mean(np.abs(dq) / np.abs(estimate.values[:, q]), axis=1)
+        expected.append(100.0 * np.quantile(error, 0.9))
+    assert np.allclose(estimate.mean_error_pct(0.9, draws=500, seed=3), expected, rtol=1e-5)
+    again = estimate_error(lin, 2e-6 * C + 1e-18 * np.eye(n)).mean_error_pct(0.9, 500, 3)
+    assert np.allclose(again, np.sqrt(2.0) * np.array(expected), rtol=1e-4)  # same draws

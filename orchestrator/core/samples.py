@@ -32,8 +32,11 @@ feature kernel k_F, whose error at a pair of points has standard deviation
 s2 sqrt((1 + (1 + k(2 tau)) / 2 - k(tau)^2) / F) <= s2 sqrt(1.5 / F) (R&R 2007,
 Claim 1 for the variance); over the features the marginal is a Gaussian scale
 mixture with excess kurtosis O(1 / F). With the default F = 1024: 3.8 % of s2 at
-worst in k_F, ~1e-3 excess kurtosis; the 5-95 % quantiles of M = 16-32 sample
-trajectories carry a Monte Carlo error of 10-20 %, far above that. A row costs one
+worst in k_F, ~1e-3 excess kurtosis at one point. A trajectory, though, sees only
+the few low frequencies of a path that vary along it, so its quantiles are those of
+a scale mixture of far fewer terms: measured on the long ascent (M = 200 per F,
+docs/band.md, cost section) F <= 128 narrows the 5-95 % trajectory band by ~20 %
+against F = 1024, beyond the Monte Carlo error; F = 256 by up to 14 %. A row costs one
 (4F, 6) matrix-vector product, 4F cosines and a dot product: ~100 µs at F = 1024,
 nearly all in the cosines, on top of the mean's kernel expansion (~20 µs).
 """

@@ -14,8 +14,9 @@ stagnation rule (replayed on the same sequence) would have stopped: "before" and
 iteration sequence: the error rule (estimated mean error of h and Mach below
 ``--tolerance`` % at ``--confidence``) and stagnation; for each the calls and the true
 mean errors [%] there, and for the error rule the fraction of studies whose true
-error is below the tolerance (its reliability). Cost: the estimate's wall time per
-iteration against the mean surrogate trajectory's.
+error is below the tolerance (its reliability). Cost: the wall times per iteration of
+the estimate, of the sample band and of the hyperparameter-mixture draws both use,
+each against the mean surrogate trajectory's.
 """
 
 from __future__ import annotations
@@ -62,6 +63,7 @@ class IterationRow:
     trajectory_s: float
     error_s: float
     band_s: float | None
+    mixture_s: float | None = None
 
 
 @dataclass
@@ -119,6 +121,7 @@ def run_study(
                 trajectory_s=float(it.trajectory_s),
                 error_s=float(attrs["error_s"]),
                 band_s=attrs.get("band_s"),
+                mixture_s=attrs.get("mixture_s"),
             )
         )
 
@@ -182,6 +185,9 @@ def summarise(studies: list[StudyRows], config: StudyConfig, level: float) -> di
     rows = [r for s in studies for r in s.rows]
     ratio = [r.error_s / r.trajectory_s for r in rows if r.trajectory_s > 0]
     band_ratio = [r.band_s / r.trajectory_s for r in rows if r.band_s and r.trajectory_s > 0]
+    mixture_ratio = [
+        r.mixture_s / r.trajectory_s for r in rows if r.mixture_s and r.trajectory_s > 0
+    ]
     return {
         "nominal": level,
         "coverage": _coverage(overall) | {p: _coverage(v) for p, v in phases.items()},
@@ -202,6 +208,9 @@ def summarise(studies: list[StudyRows], config: StudyConfig, level: float) -> di
         "cost": {
             "estimate_over_trajectory_median": float(np.median(ratio)) if ratio else None,
             "band_over_trajectory_median": float(np.median(band_ratio)) if band_ratio else None,
+            "mixture_over_trajectory_median": (
+                float(np.median(mixture_ratio)) if mixture_ratio else None
+            ),
             "trajectory_s_median": float(np.median([r.trajectory_s for r in rows])),
             "error_s_median": float(np.median([r.error_s for r in rows])),
         },
@@ -242,9 +251,23 @@ def markdown(summary: dict[str, Any]) -> str:
         f"error stop at {stop['tolerance_pct']:g} % ({stop['confidence']:.0%} confidence): "
         f"reached in {stop['reached']}/{stop['studies']}, true error below the tolerance in "
         f"{_fmt(reliability)} of those; estimate cost "
-        f"{summary['cost']['estimate_over_trajectory_median']:.2f}x the mean trajectory",
+        f"{summary['cost']['estimate_over_trajectory_median']:.2f}x the mean trajectory"
+        + _ratio_note(summary["cost"]),
     ]
     return "\n".join(lines)
+
+
+def _ratio_note(cost: dict[str, Any]) -> str:
+    """ ", mixture draws 0.9x, band 60x" for the ratios that were measured."""
+    parts = [
+        f", {name} {cost[key]:.2f}x"
+        for name, key in (
+            ("mixture draws", "mixture_over_trajectory_median"),
+            ("band", "band_over_trajectory_median"),
+        )
+        if cost.get(key) is not None
+    ]
+    return "".join(parts)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

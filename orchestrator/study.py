@@ -521,7 +521,7 @@ class Study:
             t2 = time.perf_counter()
             arrays = trajectory_arrays(traj, np.sqrt(np.maximum(variance, 0.0)))
             self._check_fit(arrays)
-            self._draw_hyperparameters(Z, Y)
+            self._draw_hyperparameters(Z, Y, arrays)
             self._estimate_error(traj, arrays)
             self._fly_band(traj, arrays)
         finally:
@@ -574,16 +574,20 @@ class Study:
             or self.config.stop.error_estimate
         )
 
-    def _draw_hyperparameters(self, Z: NDArray[np.float64], Y: NDArray[np.float64]) -> None:
+    def _draw_hyperparameters(
+        self, Z: NDArray[np.float64], Y: NDArray[np.float64], arrays: TrajectoryArrays
+    ) -> None:
         """The bank at ``surrogate.hyperparameter_draws`` importance-weighted hyperparameter
         draws (docs/band.md), seeded by (study seed, iteration), when the band or the
-        error estimate needs them."""
+        error estimate needs them; their wall time in ``attrs["mixture_s"]``."""
         self._mixture = None
         draws = self.config.surrogate.hyperparameter_draws
         if draws == 0 or not (self._needs_error_estimate() or band_samples(self.config.stop)):
             return
+        start = time.perf_counter()
         rng = np.random.default_rng([self.config.infill.seed, len(self.record.iterations), 7])
         self._mixture = hyperparameter_mixture(self.bank, Z, Y, draws, rng)
+        arrays.attrs["mixture_s"] = time.perf_counter() - start
 
     def _estimate_error(self, traj: Trajectory, arrays: TrajectoryArrays) -> None:
         """The linearised error estimate (docs/band.md) when a rule, the strategy or

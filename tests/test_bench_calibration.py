@@ -16,6 +16,7 @@ def test_calibration_bench_json(capsys, tmp_path):
     assert set(cov) >= {"alt", "mach", "before_stagnation", "after_stagnation"}
     assert cov["iterations"] > 0 and 0.0 <= cov["alt"] <= 1.0 and 0.0 <= cov["mach"] <= 1.0
     assert doc["error_stop"]["studies"] == 1 and doc["cost"]["estimate_over_trajectory_median"] > 0
+    assert doc["cost"]["mixture_over_trajectory_median"] > 0  # the default draws are on
     row = doc["studies"][0]["rows"][-1]
     assert row["estimated_pct"][0] > 0 and row["true_pct"][0] > 0
     assert json.loads((tmp_path / "c.json").read_text())["seeds"] == 1

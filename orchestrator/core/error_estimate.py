@@ -69,9 +69,6 @@ Array = NDArray[np.float64]
 NODE_SPACING_S = 4.0
 """Largest spacing of the linearisation nodes [s] (module docstring). On the default
 ascent 4 s and 2 s give sensitivities of the final state equal to 1e-4 (relative)."""
-FD_TRIM_TOL_DEG = 1e-9
-"""Trim tolerance [deg] at the nodes (the linearisation point; the derivatives do not
-difference trims, :func:`_jacobians`)."""
 DELTA_STEP_DEG = 1e-5
 """Forward-difference step of the elevator [deg] (trim slope and df/ddelta): ~1e-6 of
 its range, as :data:`STATE_STEPS` are of the states."""
@@ -139,12 +136,7 @@ def linearise(
     """Sensitivities of ``trajectory`` (flown on ``provider``) to additive errors of the
     provider's outputs (module docstring). ``output_scale`` (4,) sets the difference
     step of each output (e.g. the bank's training std, original units)."""
-    tight = config.model_copy(
-        update={
-            "integrator": config.integrator.model_copy(update={"trim_tol_deg": FD_TRIM_TOL_DEG})
-        }
-    )
-    dynamics = TrimmedDynamics(tight, provider, atmosphere)
+    dynamics = TrimmedDynamics(config, provider, atmosphere)  # nodes trimmed as the steps
     t_steps, x_steps = trajectory.t, trajectory.states
     if len(t_steps) < 2:
         raise ValueError("a trajectory of one point has no sensitivities")

@@ -80,7 +80,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--strategies",
         default=",".join(CURVE_STRATEGIES),
-        help="comma-separated subset of gp,random,none",
+        help="comma-separated subset of " + ",".join(CURVE_STRATEGIES),
     )
     parser.add_argument(
         "--no-stagnation", action="store_true", help="skip the gp runs with the stagnation rule"

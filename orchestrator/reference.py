@@ -32,8 +32,9 @@ import numpy as np
 
 from altraj.common.domain import OutOfDomainError
 from altraj.common.errors import UserError
-from altraj.orchestrator.config import StudyConfig, parse_config
+from altraj.orchestrator.config import StudyConfig
 from altraj.orchestrator.core.aero import AeroProvider, CountingProvider
+from altraj.orchestrator.core.integration_error import with_tolerance
 from altraj.orchestrator.core.metrics import ACCURACY_LEVELS_PCT, AccuracyMetric, accuracy_key
 from altraj.orchestrator.core.rk45 import DenseSolution
 from altraj.orchestrator.core.trajectory import Trajectory, integrate_trajectory
@@ -95,14 +96,6 @@ def dense_of(arrays: TrajectoryArrays) -> DenseSolution:
     if arrays.dense is None:
         return DenseSolution.linear(arrays.t, arrays.states)
     return DenseSolution(arrays.t, arrays.states, arrays.dense)
-
-
-def with_tolerance(config: StudyConfig, factor: float) -> StudyConfig:
-    """The config with rtol and every atol multiplied by ``factor``."""
-    data = config.model_dump(mode="json")
-    data["integrator"]["rtol"] = config.integrator.rtol * factor
-    data["integrator"]["atol"] = [a * factor for a in config.integrator.atol]
-    return parse_config(data, "tolerance sweep")
 
 
 def direct_run(

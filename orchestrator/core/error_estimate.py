@@ -57,6 +57,7 @@ from altraj.orchestrator.core.dynamics import (
     TrimmedDynamics,
 )
 from altraj.orchestrator.core.gp import GPBank
+from altraj.orchestrator.core.integration_error import discretisation_error, rank_one_covariance
 from altraj.orchestrator.core.trajectory import Trajectory
 
 Array = NDArray[np.float64]
@@ -222,12 +223,15 @@ class ErrorEstimate:
     """The linearised error of h [m] and Mach [-] at the nodes of ``linearisation``.
 
     ``output_covariance`` (4, N, N) is the surrogate outputs' error covariance at the
-    node inputs (original units squared), ``covariance`` (2, N, N) that of h and Mach.
+    node inputs (original units squared), ``covariance`` (2, N, N) that of h and Mach,
+    ``discretisation`` (N, 2) the mean trajectory's own integration error in h and Mach
+    when it is part of ``covariance`` (:mod:`~altraj.orchestrator.core.integration_error`).
     """
 
     linearisation: Linearisation
     output_covariance: Array
     covariance: Array
+    discretisation: Array | None = None
     _quantiles: dict[tuple[float, int, int], Array] = dataclasses.field(
         default_factory=dict, repr=False, compare=False
     )
@@ -289,10 +293,16 @@ def propagate_covariance(lin: Linearisation, output_covariance: Array) -> Array:
     return 0.5 * (cov + np.swapaxes(cov, 1, 2))
 
 
-def estimate_error(lin: Linearisation, output_covariance: Array) -> ErrorEstimate:
+def estimate_error(
+    lin: Linearisation, output_covariance: Array, discretisation: Array | None = None
+) -> ErrorEstimate:
     """Combine sensitivities with the output errors' covariance (4, N, N) at the nodes
-    (original units squared; calibrated by the caller)."""
-    return ErrorEstimate(lin, output_covariance, propagate_covariance(lin, output_covariance))
+    (original units squared; calibrated by the caller), plus the rank-one covariance of
+    the trajectory's integration error ``discretisation`` (N, 2) when given."""
+    covariance = propagate_covariance(lin, output_covariance)
+    if discretisation is not None:
+        covariance = covariance + rank_one_covariance(discretisation)
+    return ErrorEstimate(lin, output_covariance, covariance, discretisation)
 
 
 def surrogate_error(
@@ -303,7 +313,9 @@ def surrogate_error(
 ) -> ErrorEstimate:
     """The error estimate of the mean ``trajectory`` flown on ``bank``: sensitivities on
     the bank's means, output covariance of the hyperparameter ``mixture``
-    (:mod:`altraj.orchestrator.core.calibration`; None: plug-in)."""
+    (:mod:`altraj.orchestrator.core.calibration`; None: plug-in), and the trajectory's
+    own integration error (:mod:`altraj.orchestrator.core.integration_error`)."""
     lin = linearise(config, bank, trajectory, bank.output_scale)
+    b = discretisation_error(config, bank, lin.t, lin.values)
     with threadpool_limits(limits=1, user_api="blas"):
-        return estimate_error(lin, mixture_covariance(bank, mixture, lin.z))
+        return estimate_error(lin, mixture_covariance(bank, mixture, lin.z), b)

@@ -8,7 +8,8 @@ reference tolerances (``integrator.reference_tolerance_factor`` times tighter,
 studies, iterations 5 onward, docs/band.md): once the GPs are good the mean
 trajectory's discretisation error (RMS 0.05 m in h) is as large as the GP part of the
 error, and the nominal 90 % band held the truth at 80 % of the nodes after the
-stagnation point; the GP part alone was covered at 85 %.
+stagnation point, while the GP part alone (the truth minus the same surrogate flown at
+the reference tolerances) was covered at 89 %; with this term, 94 %.
 
 Model. The same surrogate is flown again at the reference tolerances; the difference
 b(t_i) = q_tight(t_i) - q(t_i) (q = h [m], Mach [-]) at the estimate's nodes is the

@@ -71,6 +71,15 @@ class StudyKeys:
         return f"{self.root}/control"
 
     @property
+    def leases(self) -> str:
+        """Queryable (orchestrator): a worker checks that its running job's lease is live."""
+        return f"{self.root}/leases"
+
+    def cancel(self, worker_id: str) -> str:
+        """Pub/sub (orchestrator puts, one worker subscribes): its leases revoked."""
+        return f"{self.root}/cancel/{check_name('worker', worker_id)}"
+
+    @property
     def orchestrator(self) -> str:
         """Liveliness token of the orchestrator serving this study (one at a time)."""
         return f"{self.root}/orchestrator"

@@ -10,8 +10,8 @@ meanings and units are documented in docs/protocol.md.
 from __future__ import annotations
 
 from collections.abc import Callable
-from functools import lru_cache
-from typing import Annotated, Any, Literal, TypeVar
+from functools import cache
+from typing import Annotated, Any, Literal, TypeVar, Union
 
 from pydantic import (
     BaseModel,
@@ -139,6 +139,36 @@ class Ack(Message):
     job: Job | None = None
 
 
+class Cancel(Message):
+    """The orchestrator revokes a lease: its job was recorded finished under another
+    one, so a result under this lease would only be a ``duplicate``. Put on the
+    worker's cancel key (may be lost) and answered to a :class:`LeaseCheck`."""
+
+    kind: Literal["cancel"] = "cancel"
+    job_id: Name
+    lease_id: Name
+    reason: str = Field(default="", max_length=MAX_MESSAGE_CHARS)
+
+
+class LeaseCheck(Message):
+    """A worker asks whether the lease it computes under is still live (payload of a
+    get on the leases key, while a job runs)."""
+
+    kind: Literal["lease_check"] = "lease_check"
+    job_id: Name
+    lease_id: Name
+    worker_id: Name
+
+
+class LeaseLive(Message):
+    """The answer to a :class:`LeaseCheck` when a result under the lease would still
+    be accepted; a revoked lease is answered with a :class:`Cancel`."""
+
+    kind: Literal["lease_live"] = "lease_live"
+    job_id: Name
+    lease_id: Name
+
+
 class Progress(Message):
     """A progress event (pub/sub, may be lost); ``seq`` increases by one per event."""
 
@@ -170,6 +200,7 @@ class DispatcherStatus(BaseModel):
     requeued: int = Field(ge=0)
     rejected: int = Field(ge=0)
     duplicates: int = Field(ge=0)
+    revoked: int = Field(default=0, ge=0)  # leases revoked because their job finished
     paused: bool
     workers: list[WorkerStatus]  # at most a few hundred: see workers_live
     workers_live: int = Field(default=0, ge=0)  # every live worker, listed or not
@@ -217,7 +248,12 @@ def decode(kind: type[M], data: Bytes) -> M:
 
 def decode_job_reply(data: Bytes) -> Job | NoJob:
     """Parse the reply to a pull: a :class:`Job` or a :class:`NoJob`."""
-    return _decode(_job_reply_adapter().validate_json, data, "Job or NoJob")
+    return _decode(_one_of(Job, NoJob).validate_json, data, "Job or NoJob")
+
+
+def decode_lease_reply(data: Bytes) -> LeaseLive | Cancel:
+    """Parse the reply to a lease check: a :class:`LeaseLive` or a :class:`Cancel`."""
+    return _decode(_one_of(LeaseLive, Cancel).validate_json, data, "LeaseLive or Cancel")
 
 
 def _decode(validate: Callable[[bytes], Any], data: Bytes, name: str) -> Any:
@@ -231,9 +267,10 @@ def _decode(validate: Callable[[bytes], Any], data: Bytes, name: str) -> Any:
         raise MessageError(f"invalid {name}: {_first_error(exc)}") from None
 
 
-@lru_cache(maxsize=1)
-def _job_reply_adapter() -> TypeAdapter[Job | NoJob]:
-    return TypeAdapter(Annotated[Job | NoJob, Field(discriminator="kind")])
+@cache
+def _one_of(*kinds: type[Message]) -> TypeAdapter[Any]:
+    """A validator of any of ``kinds``, told apart by their ``kind`` tag."""
+    return TypeAdapter(Annotated[Union[kinds], Field(discriminator="kind")])  # noqa: UP007
 
 
 def _first_error(exc: ValidationError) -> str:

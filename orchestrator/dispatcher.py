@@ -65,11 +65,14 @@ from altraj.common.messages import (
     MAX_MESSAGE_CHARS,
     Ack,
     AckStatus,
+    Cancel,
     Control,
     ControlReply,
     DispatcherStatus,
     Job,
     JobRequest,
+    LeaseCheck,
+    LeaseLive,
     MessageError,
     NoJob,
     Progress,
@@ -160,6 +163,7 @@ class _Counters:
     requeued: int = 0
     rejected: int = 0
     duplicates: int = 0
+    revoked: int = 0
 
 
 @dataclass(frozen=True)
@@ -254,6 +258,7 @@ class Dispatcher:
             self._publisher.declare_matching_listener(self._on_matching),
             s.declare_queryable(keys.jobs, self._served(self._on_pull)),
             s.declare_queryable(keys.results, self._served(self._on_result)),
+            s.declare_queryable(keys.leases, self._served(self._on_lease_check)),
             s.declare_queryable(keys.status, lambda q: self._events.put(("status", q))),
             s.declare_queryable(keys.control, lambda q: self._events.put(("control", q))),
             s.liveliness().declare_subscriber(keys.workers, self._on_liveliness, history=True),
@@ -379,6 +384,7 @@ class Dispatcher:
                 requeued=c.requeued,
                 rejected=c.rejected,
                 duplicates=c.duplicates,
+                revoked=c.revoked,
                 paused=self._paused,
                 workers=workers,
                 workers_live=len(live),
@@ -704,7 +710,9 @@ class Dispatcher:
             log.error("job %s: could not record its failure: %s", job.job_id, exc)
         self._mark_final(job, result)
 
-    def _mark_final(self, job: _Job, result: EvaluationResult) -> None:
+    def _mark_final(self, job: _Job, result: EvaluationResult, by_lease: str | None = None) -> None:
+        """The job is recorded finished (``by_lease``: the lease its result came under,
+        None for a failure decided here): never hand it out again; revoke its other leases."""
         with self._lock:
             if job.state is JobState.QUEUED:  # finished by a lease from before a restart:
                 self._queue.remove(job.job_id)  # never hand it out again
@@ -716,8 +724,28 @@ class Dispatcher:
                 self._counters.done += 1
             else:
                 self._counters.failed += 1
+            revoked = {t: w for t, w in job.leases.items() if t != by_lease}
+            self._counters.revoked += len(revoked)
         self._finished.put(result)
         self._job_event(job, job.state.value, worker_id=result.worker, message=result.message)
+        self._revoke(job, revoked)
+
+    def _revoke(self, job: _Job, leases: Mapping[str, str]) -> None:
+        """Tell the workers of ``leases`` (token -> worker id) of a finished job to stop
+        computing it. A put may be lost (the link dropped): a worker also learns it
+        from its next lease check (:meth:`_on_lease_check`), so a lost put costs at
+        most one check interval."""
+        reason = f"job {job.job_id} already {job.state.value}"
+        for lease_id, worker_id in leases.items():
+            cancel = Cancel(job_id=job.job_id, lease_id=lease_id, reason=reason)
+            log.info("job %s: lease of worker %s revoked (%s)", job.job_id, worker_id, reason)
+            try:
+                self._session.put(self.keys.cancel(worker_id), cancel.encode())
+            except Exception as exc:  # the session may be closing: the lease check remains
+                log.debug("could not put the cancel of job %s: %s", job.job_id, exc)
+            self.publish_progress(
+                {"event": "job", "job_id": job.job_id, "state": "revoked", "worker_id": worker_id}
+            )
 
     # -- results ---------------------------------------------------------------------
 
@@ -742,7 +770,7 @@ class Dispatcher:
                 log.error("job %s: record failed, not acknowledged: %s", result.job_id, exc)
                 query.reply_err(f"not recorded: {exc}".encode())
                 return
-            self._mark_final(verdict.job, verdict.final)
+            self._mark_final(verdict.job, verdict.final, result.lease_id)
         elif verdict.job is not None:  # transient failure with attempts left
             self._lease_lost(verdict.job, verdict.reason)
         next_job = None
@@ -786,6 +814,32 @@ class Dispatcher:
         self.publish_progress(
             {"event": "rejected", "job_id": job_id, "worker_id": worker_id, "reason": reason}
         )
+
+    def _on_lease_check(self, query: zenoh.Query) -> None:
+        """Answer a worker's lease check: :class:`LeaseLive` while a result under the
+        lease would be accepted (its job is open and the lease was issued for it to that
+        worker), else :class:`Cancel` (no side effect either way)."""
+        try:
+            check = decode(LeaseCheck, _payload(query))
+        except MessageError as exc:
+            query.reply_err(exc.reason.encode())
+            return
+        with self._lock:
+            job = self._jobs.get(check.job_id)
+            if job is None:
+                reason = "unknown job id"
+            elif job.state in (JobState.DONE, JobState.FAILED):
+                reason = f"job already {job.state.value}"
+            elif job.leases.get(check.lease_id) != check.worker_id:
+                reason = "no such lease of this job for this worker"
+            else:
+                reason = ""
+        reply: LeaseLive | Cancel = (
+            Cancel(job_id=check.job_id, lease_id=check.lease_id, reason=reason)
+            if reason
+            else LeaseLive(job_id=check.job_id, lease_id=check.lease_id)
+        )
+        query.reply(self.keys.leases, reply.encode())
 
     # -- status and control ----------------------------------------------------------
 

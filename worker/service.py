@@ -6,7 +6,10 @@ the jobs key), evaluate it, send the result by a get on the results key until
 the orchestrator acknowledges it (retrying with backoff, across orchestrator
 restarts), asking for the next job in the same round trip. A bad job never kills
 the worker: an :class:`AdapterFailure` is returned as a classified failure, any
-other exception as a ``permanent`` one with the traceback tail.
+other exception as a ``permanent`` one with the traceback tail. A job whose lease
+the orchestrator revokes (it was recorded finished under another lease) is
+cancelled (altraj.worker.lease_watch): a process adapter's child is killed, an
+in-process adapter's result is discarded when its call returns; nothing is sent.
 
 Signals: the first SIGTERM/SIGINT finishes the current job, sends its result and
 exits; a second one abandons the job (the token disappears, the orchestrator
@@ -62,13 +65,20 @@ from altraj.common.session import (
     transport_from_args,
     undeclare,
 )
-from altraj.worker.adapters.base import Adapter, AdapterFailure, FailureClass, split_output
+from altraj.worker.adapters.base import (
+    Adapter,
+    AdapterFailure,
+    FailureClass,
+    JobCancelled,
+    split_output,
+)
 from altraj.worker.adapters.isolated import IsolatedAdapter
 from altraj.worker.adapters.spec import (
     AdapterSpec,
     add_adapter_arguments,
     spec_from_args,
 )
+from altraj.worker.lease_watch import LEASE_CHECK_S, LeaseWatch
 
 log = logging.getLogger("altraj.worker")
 
@@ -104,6 +114,7 @@ class WorkerOptions:
     adapter_base_dir: str = ""  # where relative adapter option paths are taken from
     cores_per_job: int = 1
     job_timeout_s: float | None = None  # in-process adapters run in a killable child
+    lease_check_s: float = LEASE_CHECK_S  # while a job runs, its lease is checked this often
 
     @property
     def spec(self) -> AdapterSpec:
@@ -199,6 +210,8 @@ class Worker:
             "pid": os.getpid(),
         }
         self.jobs_done = 0
+        self.jobs_cancelled = 0
+        self._watch: LeaseWatch | None = None
         self._adapter_checked = False
         self.finished_reason = ""  # set when the study's "finished" event arrives
 
@@ -209,6 +222,13 @@ class Worker:
         if not self._bind_vehicle():
             return 0
         token = self.session.liveliness().declare_token(self.keys.worker(self.worker_id))
+        self._watch = LeaseWatch(
+            self.session,
+            self.keys,
+            self.worker_id,
+            getattr(self.adapter, "cancel", _discard_when_done),
+            self.options.lease_check_s,
+        )
         finished = self._watch_for_the_end()
         self._say(  # once bound to the study: a refused vehicle stays a one-line error
             f"altraj worker {self.worker_id}: connected to "
@@ -236,6 +256,10 @@ class Worker:
                 if not self._adapter_checked:
                     self._check_adapter()
                 result = self._evaluate(job)
+                if result is None:  # cancelled: nothing to send, ask for the next job
+                    self.jobs_cancelled += 1
+                    job = None
+                    continue
                 ack = self._send(result)
                 self.jobs_done += 1
                 log.info(
@@ -250,6 +274,7 @@ class Worker:
         finally:
             if finished is not None:
                 undeclare(finished)
+            self._watch.close()
             undeclare(token)
         if self.finished_reason:
             self._say(
@@ -342,14 +367,19 @@ class Worker:
                 log.error("unreadable job reply: %s", exc.reason)
         return None
 
-    def _evaluate(self, job: Job) -> Result:
-        """Run the adapter on ``job``; the result asks for the next job unless stopping."""
+    def _evaluate(self, job: Job) -> Result | None:
+        """Run the adapter on ``job``; the result asks for the next job unless stopping.
+        None if the job was cancelled meanwhile (its outcome, whatever it is, is dropped)."""
+        assert self._watch is not None
         start = time.perf_counter()
         y, failure, diagnostics = None, None, {}
         try:
-            out = self.adapter.evaluate(np.array(job.z), job_id=job.job_id, attempt=job.attempt)
+            with self._watch.watching(job) as watched:
+                out = self.adapter.evaluate(np.array(job.z), job_id=job.job_id, attempt=job.attempt)
             values, diagnostics = split_output(out)
             y = tuple(float(v) for v in values)
+        except JobCancelled:
+            pass
         except AdapterFailure as exc:
             failure = _failure(exc.failure_class, exc.message, exc.log_tail)
         except Exception as exc:  # the code's own error: this point cannot be computed
@@ -357,6 +387,9 @@ class Worker:
                 FailureClass.PERMANENT, f"{type(exc).__name__}: {exc}", traceback.format_exc()
             )
         wall_s = time.perf_counter() - start
+        if watched.cancelled.is_set():
+            log.warning("job %s discarded after %.3g s: %s", job.job_id, wall_s, watched.reason)
+            return None
         if failure is not None:
             log.warning(
                 "job %s failed (%s) after %.3g s: %s",
@@ -406,6 +439,12 @@ class Worker:
                 return ack
             time.sleep(backoff)
             backoff = min(2 * backoff, BACKOFF_MAX_S)
+
+
+def _discard_when_done(job_id: str) -> None:
+    """The cancel "hook" of an in-process adapter: a Python call cannot be interrupted
+    safely (a thread cannot be killed), so it runs to its end and is then discarded."""
+    log.info("job %s: the in-process adapter cannot be interrupted; its result is dropped", job_id)
 
 
 class _Drain:
@@ -504,6 +543,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="wall-clock limit of one job for in-process adapters (python, plugins, the "
         "built-in model): they then run in a child process killed at the limit",
     )
+    parser.add_argument(
+        "--lease-check",
+        type=float,
+        default=LEASE_CHECK_S,
+        metavar="SECONDS",
+        help="while a job runs, ask this often whether its lease was revoked (default "
+        f"{LEASE_CHECK_S:g}; a revocation is also pushed at once)",
+    )
     parser.add_argument("--processes", type=int, default=1, metavar="N", help="worker processes")
     parser.add_argument("--drain", action="store_true", help="exit once no job is given")
     parser.add_argument(
@@ -526,6 +573,10 @@ def options_from_args(args: argparse.Namespace) -> WorkerOptions:
     if args.cost is not None and not (args.cost >= 0 and np.isfinite(args.cost)):
         raise UserError(f"--cost must be a finite number of seconds >= 0, got {args.cost}")
     check_job_limits(args.cores_per_job, args.job_timeout)
+    if not (args.lease_check > 0 and np.isfinite(args.lease_check)):
+        raise UserError(
+            f"--lease-check must be a finite number of seconds > 0, got {args.lease_check}"
+        )
     spec = spec_from_args(args, **({} if args.cost is None else {"cost_s": args.cost}))
     return WorkerOptions(
         study=args.study,
@@ -538,6 +589,7 @@ def options_from_args(args: argparse.Namespace) -> WorkerOptions:
         adapter_base_dir=str(spec.base_dir),
         cores_per_job=args.cores_per_job,
         job_timeout_s=args.job_timeout,
+        lease_check_s=args.lease_check,
         stay=args.stay,
         quiet=args.quiet,
     )

@@ -25,6 +25,7 @@ __all__ = [
     "Adapter",
     "AdapterFailure",
     "FailureClass",
+    "JobCancelled",
     "Outputs",
     "checked_output",
     "clean_diagnostics",
@@ -42,6 +43,12 @@ class AdapterFailure(Exception):
         self.log_tail = log_tail
 
 
+class JobCancelled(Exception):
+    """Raised by ``evaluate`` when the adapter's optional ``cancel(job_id)`` hook stopped
+    the evaluation (the orchestrator revoked the job's lease: docs/adapters.md,
+    "Cancellation"); the worker discards the job, it is not a failure."""
+
+
 @runtime_checkable
 class Adapter(Protocol):
     """Evaluates the exact aero-propulsive code at one point."""
@@ -56,6 +63,10 @@ class Adapter(Protocol):
     def close(self) -> None:
         """Release whatever the adapter holds (licences, scratch space)."""
         ...
+
+    # Optional hook, not part of the protocol check: ``cancel(job_id: str) -> None``,
+    # called from another thread while ``evaluate`` runs job ``job_id``; it makes that
+    # call end soon by raising :class:`JobCancelled` (see altraj.worker.adapters.cancel).
 
 
 def checked_output(y: object) -> NDArray[np.float64]:

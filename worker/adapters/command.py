@@ -7,6 +7,9 @@ timeout, and reads y from a JSON file, a key-value file or a regex over a log.
 
 Outcomes, checked in this order (docs/adapters.md):
 
+0. cancelled (the orchestrator revoked the lease, :meth:`CommandAdapter.cancel`): the
+   process group is killed, the work directory deleted, :class:`JobCancelled` raised;
+
 1. timeout: the whole process group is killed -> ``transient``;
 2. the code's ``fail`` marker file exists (or the results file starts with
    ``fail``, Dakota's convention) -> ``fail_class`` (default ``permanent``);
@@ -26,6 +29,7 @@ import os
 import shlex
 import shutil
 import signal
+import threading
 from pathlib import Path
 from typing import Any, Literal
 
@@ -35,7 +39,14 @@ from pydantic import Field, model_validator
 
 from altraj.common.domain import N_Z, Y_NAMES
 from altraj.worker.adapters import casefiles
-from altraj.worker.adapters.base import AdapterFailure, FailureClass, Outputs, clean_diagnostics
+from altraj.worker.adapters.base import (
+    AdapterFailure,
+    FailureClass,
+    JobCancelled,
+    Outputs,
+    clean_diagnostics,
+)
+from altraj.worker.adapters.cancel import CancelSwitch
 from altraj.worker.adapters.options import AdapterOptions, FileOptions, config_error, parse_options
 from altraj.worker.adapters.outputs import compile_pattern, parse_json, parser_for, read_y
 from altraj.worker.adapters.process import Completed, run_in_group, tail_lines
@@ -141,6 +152,7 @@ class CommandAdapter:
     def __init__(self, options: CommandOptions, cores: int = 1) -> None:
         self.options = options
         self.cores = cores
+        self._switch = CancelSwitch()
         self._root = options.resolve(os.path.expandvars(options.workdir_root))
         self._case_dir = self._checked_case_dir()
         self._templates = self._checked_templates()
@@ -219,12 +231,21 @@ class CommandAdapter:
                 FailureClass.TRANSIENT, f"cannot prepare the work directory: {exc}"
             ) from exc
         try:
-            y = self._run(workdir, fields)
+            with self._switch.running(job_id) as cancelled:
+                y = self._run(workdir, fields, cancelled)
+        except JobCancelled:
+            shutil.rmtree(workdir, ignore_errors=True)  # nobody wants this run's files
+            raise
         finally:
             self._prune_kept(workdir)
         if not self.options.keep_successful:
             shutil.rmtree(workdir, ignore_errors=True)
         return y
+
+    def cancel(self, job_id: str) -> None:
+        """Stop the run of ``job_id`` (from another thread): its process group is
+        killed within ``kill_grace_s`` and :meth:`evaluate` raises :class:`JobCancelled`."""
+        self._switch.cancel(job_id)
 
     def _prune_kept(self, current: Path) -> None:
         """The cleanup policy of kept job directories (``keep_max_age_h``,
@@ -246,7 +267,7 @@ class CommandAdapter:
             casefiles.write_file(workdir, self.options.parameters_file, params)
         (workdir / self.options.cwd).mkdir(parents=True, exist_ok=True)
 
-    def _run(self, workdir: Path, fields: dict[str, str]) -> Outputs:
+    def _run(self, workdir: Path, fields: dict[str, str], cancel: threading.Event) -> Outputs:
         opts = self.options
         argv = opts.argv
         command = (
@@ -266,10 +287,13 @@ class CommandAdapter:
                 timeout_s=opts.timeout_s,
                 grace_s=opts.kill_grace_s,
                 shell=opts.shell,
+                cancel=cancel,
             )
         except OSError as exc:
             message = f"cannot start the command: {exc}"
             raise AdapterFailure(FailureClass.TRANSIENT, message) from exc
+        if completed.cancelled:
+            raise JobCancelled(f"cancelled after {completed.wall_s:.3g} s; its group was killed")
         tail = self._log_tail(stdout, stderr)
         self._check_completion(workdir, completed, tail)
         try:

@@ -9,6 +9,8 @@ the two processes (local, never the network). A job that has not answered after
 and is a ``transient`` failure (like the command adapter's timeout); the next job
 starts a fresh child. A child that dies during a job (a segfault in an extension,
 the OOM killer) is a ``permanent`` failure, like a command killed by a signal.
+:meth:`IsolatedAdapter.cancel` (the lease was revoked) kills the child the same way
+within 0.1 s plus the grace and raises :class:`JobCancelled`.
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import signal
+import threading
+import time
 import traceback
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
@@ -25,11 +29,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from altraj.common.failures import FailureClass
-from altraj.worker.adapters.base import AdapterFailure, Outputs, split_output
+from altraj.worker.adapters.base import AdapterFailure, JobCancelled, Outputs, split_output
+from altraj.worker.adapters.cancel import CancelSwitch
 from altraj.worker.adapters.options import AdapterConfigError
 
 START_TIMEOUT_S = 120.0  # importing numpy, scipy and the user's module on a busy node
 _TRACEBACK_LINES = 50
+_CANCEL_POLL_S = 0.1  # how often a running job looks for a cancellation
 
 
 def _child(conn: Connection, name: str, options: dict[str, Any], context: dict[str, Any]) -> None:
@@ -96,6 +102,7 @@ class IsolatedAdapter:
         self._proc: BaseProcess | None = None
         self._conn: Connection | None = None
         self._vehicle: dict[str, Any] | None = None  # re-sent to every fresh child
+        self._switch = CancelSwitch()
         self._start()  # a configuration error shows when the worker starts, not at job 1
 
     def forward_vehicle_hook(self) -> None:
@@ -162,12 +169,8 @@ class IsolatedAdapter:
             self._start()
         assert self._conn is not None and self._proc is not None
         self._conn.send(("eval", np.asarray(z, dtype=float).tolist(), job_id, attempt))
-        if not self._conn.poll(self.timeout_s):
-            self._discard()
-            raise AdapterFailure(
-                FailureClass.TRANSIENT,
-                f"timed out after {self.timeout_s:g} s; its process was killed",
-            )
+        with self._switch.running(job_id) as cancelled:
+            self._wait_for_reply(cancelled)
         try:
             reply = self._conn.recv()
         except EOFError:
@@ -182,6 +185,26 @@ class IsolatedAdapter:
             return Outputs(np.array(reply[1], dtype=float), reply[2])
         _, cls, message, tail = reply
         raise AdapterFailure(FailureClass(cls), message, tail)
+
+    def _wait_for_reply(self, cancelled: threading.Event) -> None:
+        """Wait for the child's answer; kill it at the timeout or on cancellation."""
+        assert self._conn is not None
+        deadline = time.monotonic() + self.timeout_s
+        while not self._conn.poll(min(_CANCEL_POLL_S, max(0.0, deadline - time.monotonic()))):
+            if cancelled.is_set():
+                self._discard()
+                raise JobCancelled("cancelled: its process was killed")
+            if time.monotonic() >= deadline:
+                self._discard()
+                raise AdapterFailure(
+                    FailureClass.TRANSIENT,
+                    f"timed out after {self.timeout_s:g} s; its process was killed",
+                )
+
+    def cancel(self, job_id: str) -> None:
+        """Stop the evaluation of ``job_id`` (from another thread): :meth:`evaluate`
+        kills the child and raises :class:`JobCancelled`."""
+        self._switch.cancel(job_id)
 
     def close(self) -> None:
         """Ask the child to close its adapter and end; kill it if it does not."""

@@ -2,8 +2,8 @@
 kills the whole tree (the solver, its ``mpirun``, the ranks, any helper it forked).
 
 The command gets a new session (``start_new_session=True``), so it leads a process
-group of its own; on timeout, and also after a normal exit to reap stray children,
-the group receives SIGTERM, then SIGKILL after a grace period. Standard output and
+group of its own; on timeout, on cancellation, and also after a normal exit to reap
+stray children, the group receives SIGTERM, then SIGKILL after a grace period. Standard output and
 error go to files, never to pipes: a stray child holding a pipe open would
 otherwise block the wait long after the solver itself has ended.
 """
@@ -14,6 +14,7 @@ import contextlib
 import os
 import signal
 import subprocess
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -25,11 +26,13 @@ _POLL_S = 0.05
 @dataclass(frozen=True)
 class Completed:
     """How a command ended: its exit status (negative = killed by that signal; None
-    when it was killed for exceeding the timeout) and its wall-clock time [s]."""
+    when it was killed for exceeding the timeout or on cancellation) and its
+    wall-clock time [s]."""
 
     returncode: int | None
     timed_out: bool
     wall_s: float
+    cancelled: bool = False
 
 
 def group_alive(pgid: int) -> bool:
@@ -91,12 +94,16 @@ def run_in_group(
     timeout_s: float | None,
     grace_s: float,
     shell: bool = False,
+    cancel: threading.Event | None = None,
 ) -> Completed:
-    """Run ``command`` to completion or until ``timeout_s`` and leave no process behind.
+    """Run ``command`` to completion, until ``timeout_s`` or until ``cancel`` is set
+    (checked every 50 ms), and leave no process behind.
 
     Raises ``OSError`` when the command cannot be started (missing executable, bad cwd).
     """
     start = time.monotonic()
+    if cancel is not None and cancel.is_set():
+        return Completed(returncode=None, timed_out=False, wall_s=0.0, cancelled=True)
     with stdout_path.open("wb") as out, stderr_path.open("wb") as err:
         proc = subprocess.Popen(
             command,
@@ -108,18 +115,26 @@ def run_in_group(
             shell=shell,
             start_new_session=True,
         )
-    timed_out = False
+    deadline = None if timeout_s is None else start + timeout_s
+    timed_out = cancelled = False
     try:
-        proc.wait(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        timed_out = True
+        while proc.poll() is None:
+            if cancel is not None and cancel.is_set():
+                cancelled = True
+                break
+            if deadline is not None and time.monotonic() >= deadline:
+                timed_out = True
+                break
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(timeout=_POLL_S)
     finally:
         returncode = proc.poll()
         kill_group(proc, grace_s)
     return Completed(
-        returncode=None if timed_out else returncode,
+        returncode=None if timed_out or cancelled else returncode,
         timed_out=timed_out,
         wall_s=time.monotonic() - start,
+        cancelled=cancelled,
     )
 
 

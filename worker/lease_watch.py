@@ -1,0 +1,148 @@
+"""How a worker learns that the lease of the job it computes was revoked.
+
+The orchestrator revokes every other lease of a job once the job is recorded
+finished (docs/protocol.md, "Cancelled leases"). A worker learns it two ways:
+
+* at once, from a :class:`~altraj.common.messages.Cancel` put on its cancel key
+  ``altraj/<study>/cancel/<worker_id>`` (a put may be lost: the link dropped, the
+  subscription was being re-declared after a router restart);
+* within ``check_s`` seconds, robustly, from a lease check: while a job runs, a get
+  on ``altraj/<study>/leases`` every ``check_s`` asks whether a result under the
+  lease would still be accepted. No answer (the orchestrator restarts) keeps the job
+  running; only an explicit ``Cancel`` for the running job's lease cancels it.
+
+On cancellation the adapter's optional ``cancel(job_id)`` hook is called (process
+adapters kill their child); an in-process adapter cannot be interrupted safely, so
+its call runs to its end and the worker discards its result.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import threading
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+
+import zenoh
+
+from altraj.common.keys import StudyKeys
+from altraj.common.messages import (
+    Cancel,
+    Job,
+    LeaseCheck,
+    MessageError,
+    decode,
+    decode_lease_reply,
+)
+from altraj.common.session import undeclare
+
+log = logging.getLogger("altraj.worker")
+
+LEASE_CHECK_S = 10.0  # default interval of the lease checks of a running job [s]
+CHECK_TIMEOUT_S = 5.0  # how long one lease check waits for the orchestrator [s]
+
+
+@dataclass
+class Watched:
+    """The job being computed, and whether its lease was revoked (``reason`` why)."""
+
+    job: Job
+    cancelled: threading.Event = field(default_factory=threading.Event)
+    reason: str = ""
+
+
+class LeaseWatch:
+    """Cancel subscription and lease-check thread of one worker (see the module docstring).
+
+    ``on_cancel(job_id)`` is called once, on the thread that learnt it, when the
+    running job's lease is revoked (the adapter's cancel hook).
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: StudyKeys,
+        worker_id: str,
+        on_cancel: Callable[[str], None],
+        check_s: float = LEASE_CHECK_S,
+    ) -> None:
+        if not check_s > 0:
+            raise ValueError(f"the lease check interval must be > 0 s, got {check_s}")
+        self.session, self.keys, self.worker_id = session, keys, worker_id
+        self.check_s = check_s
+        self._on_cancel = on_cancel
+        self._lock = threading.Lock()
+        self._current: Watched | None = None
+        self._closed = threading.Event()
+        self._subscriber = session.declare_subscriber(keys.cancel(worker_id), self._on_put)
+        self._thread = threading.Thread(target=self._run, name="altraj-lease-watch", daemon=True)
+        self._thread.start()
+
+    @contextlib.contextmanager
+    def watching(self, job: Job) -> Iterator[Watched]:
+        """Watch ``job``'s lease while the block computes it."""
+        watched = Watched(job)
+        with self._lock:
+            self._current = watched
+        try:
+            yield watched
+        finally:
+            with self._lock:
+                self._current = None
+
+    def close(self) -> None:
+        """Stop the checks and the subscription."""
+        self._closed.set()
+        self._thread.join()
+        undeclare(self._subscriber)
+
+    def _on_put(self, sample: zenoh.Sample) -> None:
+        try:
+            cancel = decode(Cancel, sample.payload.to_bytes())
+        except MessageError as exc:
+            log.warning("unreadable cancel: %s", exc.reason)
+            return
+        self._revoke(cancel)
+
+    def _run(self) -> None:
+        while not self._closed.wait(self.check_s):
+            with self._lock:
+                watched = self._current
+            if watched is not None and not watched.cancelled.is_set():
+                self._check(watched.job)
+
+    def _check(self, job: Job) -> None:
+        """One lease check of ``job``; a Cancel answer revokes it."""
+        check = LeaseCheck(job_id=job.job_id, lease_id=job.lease_id, worker_id=self.worker_id)
+        replies = self.session.get(
+            self.keys.leases, payload=check.encode(), timeout=CHECK_TIMEOUT_S
+        )
+        for reply in replies:
+            if reply.ok is None:
+                continue
+            try:
+                answer = decode_lease_reply(reply.ok.payload.to_bytes())
+            except MessageError as exc:
+                log.warning("unreadable lease check reply: %s", exc.reason)
+                continue
+            if isinstance(answer, Cancel):
+                self._revoke(answer)
+
+    def _revoke(self, cancel: Cancel) -> None:
+        """Cancel the running job if ``cancel`` names its lease (else it is stale)."""
+        with self._lock:
+            watched = self._current
+            if (
+                watched is None
+                or watched.cancelled.is_set()
+                or (watched.job.job_id, watched.job.lease_id) != (cancel.job_id, cancel.lease_id)
+            ):
+                return
+            watched.reason = cancel.reason or "lease revoked"
+            watched.cancelled.set()
+        log.warning("job %s cancelled by the orchestrator: %s", cancel.job_id, watched.reason)
+        try:
+            self._on_cancel(cancel.job_id)
+        except Exception:  # the adapter's hook failed: its result is discarded anyway
+            log.exception("the adapter's cancel hook failed for job %s", cancel.job_id)

@@ -7,9 +7,10 @@ finished (docs/protocol.md, "Cancelled leases"). A worker learns it two ways:
   ``altraj/<study>/cancel/<worker_id>`` (a put may be lost: the link dropped, the
   subscription was being re-declared after a router restart);
 * within ``check_s`` seconds, robustly, from a lease check: while a job runs, a get
-  on ``altraj/<study>/leases`` every ``check_s`` asks whether a result under the
-  lease would still be accepted. No answer (the orchestrator restarts) keeps the job
-  running; only an explicit ``Cancel`` for the running job's lease cancels it.
+  on ``altraj/<study>/leases`` every ``check_s`` (the first ``check_s`` after the job
+  started) asks whether a result under the lease would still be accepted. No answer
+  (the orchestrator restarts) keeps the job running; only an explicit ``Cancel`` for
+  the running job's lease cancels it.
 
 On cancellation the adapter's optional ``cancel(job_id)`` hook is called (process
 adapters kill their child); an in-process adapter cannot be interrupted safely, so
@@ -21,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import threading
+import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
@@ -48,6 +50,7 @@ class Watched:
     """The job being computed, and whether its lease was revoked (``reason`` why)."""
 
     job: Job
+    next_check: float  # monotonic time of its next lease check [s]
     cancelled: threading.Event = field(default_factory=threading.Event)
     reason: str = ""
 
@@ -75,6 +78,7 @@ class LeaseWatch:
         self._lock = threading.Lock()
         self._current: Watched | None = None
         self._closed = threading.Event()
+        self._wake = threading.Event()  # a job started or ended, or close()
         self._subscriber = session.declare_subscriber(keys.cancel(worker_id), self._on_put)
         self._thread = threading.Thread(target=self._run, name="altraj-lease-watch", daemon=True)
         self._thread.start()
@@ -82,18 +86,21 @@ class LeaseWatch:
     @contextlib.contextmanager
     def watching(self, job: Job) -> Iterator[Watched]:
         """Watch ``job``'s lease while the block computes it."""
-        watched = Watched(job)
+        watched = Watched(job, time.monotonic() + self.check_s)
         with self._lock:
             self._current = watched
+        self._wake.set()
         try:
             yield watched
         finally:
             with self._lock:
                 self._current = None
+            self._wake.set()
 
     def close(self) -> None:
         """Stop the checks and the subscription."""
         self._closed.set()
+        self._wake.set()
         self._thread.join()
         undeclare(self._subscriber)
 
@@ -106,11 +113,18 @@ class LeaseWatch:
         self._revoke(cancel)
 
     def _run(self) -> None:
-        while not self._closed.wait(self.check_s):
+        while not self._closed.is_set():
             with self._lock:
                 watched = self._current
-            if watched is not None and not watched.cancelled.is_set():
+            delay = None if watched is None else watched.next_check - time.monotonic()
+            if delay is None or delay > 0:
+                self._wake.wait(delay)
+                self._wake.clear()  # the state is read again before any wait
+                continue
+            assert watched is not None
+            if not watched.cancelled.is_set():
                 self._check(watched.job)
+            watched.next_check = time.monotonic() + self.check_s
 
     def _check(self, job: Job) -> None:
         """One lease check of ``job``; a Cancel answer revokes it."""

@@ -12,6 +12,9 @@ fail-marker  writes the 'fail' marker file  dakota-fail  results.txt says 'FAIL'
 truncated    writes half of results.json    partial      writes results.json without Cm
 stray        leaves a background child running and exits 0 after writing results
 huge-cd      writes a finite but absurd CD = 1e30 (and a diagnostic key)
+slow         appends "start PID TAG" to $FAKE_SOLVER_LOG, sleeps $FAKE_SOLVER_SLEEP_S
+             seconds, writes results.json, then appends "done PID TAG" (TAG is
+             $FAKE_SOLVER_TAG, e.g. the job id and attempt): a killed run never says done
 """
 
 from __future__ import annotations
@@ -72,6 +75,15 @@ def main(mode: str, params: Path) -> int:
     elif mode == "stray":
         Path("pids.txt").write_text(f"{os.getpid()} {spawn_child().pid}\n")
         Path("results.json").write_text(text)
+    elif mode == "slow":
+        log = Path(os.environ["FAKE_SOLVER_LOG"])
+        tag = os.environ.get("FAKE_SOLVER_TAG", "")
+        with log.open("a") as f:
+            f.write(f"start {os.getpid()} {tag}\n")
+        time.sleep(float(os.environ["FAKE_SOLVER_SLEEP_S"]))
+        Path("results.json").write_text(text)
+        with log.open("a") as f:
+            f.write(f"done {os.getpid()} {tag}\n")
     elif mode == "huge-cd":
         Path("results.json").write_text(json.dumps(y | {"CD": 1e30, "residual": 3e-5}))
     elif mode != "nothing":

@@ -10,8 +10,9 @@ worker is noticed within about two seconds, and the security switches
   certificates signed by the CA the router trusts);
 * Zenoh user/password authentication (:class:`AuthConfig`);
 * access control on the router (:class:`AclConfig`, default deny): workers may
-  only pull jobs, post results and declare their liveliness token; monitors may
-  only read progress and status; operators may also send control commands.
+  only pull jobs, post results, check their leases, hear their cancels and declare
+  their liveliness token; monitors may only read progress and status; operators
+  may also send control commands.
 
 Inconsistent combinations (a TLS option without a ``tls/`` endpoint, a user
 without a password, an ACL nobody can be matched against, a missing file) are
@@ -133,9 +134,11 @@ _ALL_MESSAGES = (
 )
 GRANTS: dict[str, tuple[_Grant, ...]] = {
     "workers": (
-        ("ingress", ("query",), ("jobs", "results")),
-        ("egress", ("reply",), ("jobs", "results")),
+        ("ingress", ("query",), ("jobs", "results", "leases")),
+        ("egress", ("reply",), ("jobs", "results", "leases")),
         ("ingress", ("liveliness_token",), ("workers/*",)),
+        ("ingress", ("declare_subscriber",), ("cancel/*",)),
+        ("egress", ("put",), ("cancel/*",)),
     ),
     "monitors": _READ_ONLY,
     "operators": (

@@ -16,12 +16,15 @@ from hypothesis import strategies as st
 
 from altraj.common.messages import (
     Ack,
+    Cancel,
     Control,
     ControlReply,
     DispatcherStatus,
     Failure,
     Job,
     JobRequest,
+    LeaseCheck,
+    LeaseLive,
     Message,
     NoJob,
     Progress,
@@ -56,6 +59,9 @@ VALID: dict[type[Message], Message] = {
     Status: Status(study="s1", time=1.0, dispatcher=_STATUS, study_status={"iteration": 2}),
     Control: Control(command="pause", reason="lunch"),
     ControlReply: ControlReply(command="pause", ok=True, paused=True),
+    Cancel: Cancel(job_id="j0", lease_id="e.1", reason="job j0 already done"),
+    LeaseCheck: LeaseCheck(job_id="j0", lease_id="e.1", worker_id="w1"),
+    LeaseLive: LeaseLive(job_id="j0", lease_id="e.1"),
 }
 FAILED_RESULT = Result(
     job_id="j0", lease_id="e.1", worker_id="w1", attempt=1, z=Z, wall_s=0.1,

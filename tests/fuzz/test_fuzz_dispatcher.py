@@ -1,8 +1,8 @@
-"""Fuzzing a running dispatcher through real Zenoh gets on its four queryables.
+"""Fuzzing a running dispatcher through real Zenoh gets on its five queryables.
 
 One router session (the orchestrator) and one client session (the attacker) on
 127.0.0.1 for the whole module. Whatever the payload, the dispatcher answers
-(an error reply with a reason, a NoJob, a rejected Ack, a Status), logs every
+(an error reply with a reason, a NoJob, a rejected Ack, a Status, a Cancel), logs every
 rejection with its reason, never records anything, and keeps serving.
 """
 
@@ -15,13 +15,16 @@ from strategies import VALID, hostile_payloads
 
 from altraj.common.messages import (
     Ack,
+    Cancel,
     Control,
     ControlReply,
     JobRequest,
+    LeaseCheck,
     Result,
     Status,
     decode,
     decode_job_reply,
+    decode_lease_reply,
 )
 
 pytestmark = pytest.mark.zenoh
@@ -63,6 +66,20 @@ def test_jobs_key(target: Target, payload: bytes) -> None:
         assert err[0] and any(err[0] in m for m in target.log.messages())
     else:  # a valid request: a Job or a NoJob
         decode_job_reply(ok[0])
+    _assert_alive(target)
+
+
+@given(payload=hostile_payloads(LeaseCheck))
+@settings(**SLOW)
+def test_leases_key(target: Target, payload: bytes) -> None:
+    """A lease check has no side effect: a valid one names no lease ever issued, so it
+    is answered Cancel; anything else gets an error reply with the reason."""
+    ok, err = ask(target, KEYS.leases, payload)
+    assert len(ok) + len(err) == 1
+    if err:
+        assert err[0].startswith("invalid LeaseCheck") or "payload" in err[0]
+    else:
+        assert isinstance(decode_lease_reply(ok[0]), Cancel)
     _assert_alive(target)
 
 

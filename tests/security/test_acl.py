@@ -21,14 +21,17 @@ from zenoh_cluster import Cluster, wait_for
 
 from altraj.common.keys import StudyKeys
 from altraj.common.messages import (
+    Cancel,
     Control,
     ControlReply,
     DispatcherStatus,
     JobRequest,
+    LeaseCheck,
     Progress,
     Result,
     Status,
     decode,
+    decode_lease_reply,
 )
 from altraj.common.session import (
     PASSWORD_ENV,
@@ -182,6 +185,35 @@ def test_monitor_cannot_pull_post_or_control(
     snapshot = served.dispatcher.snapshot()
     assert (snapshot.queued, snapshot.running, snapshot.paused) == (2, 0, False)
     assert served.recorded == [] and list(served.dispatcher.rejections) == []
+
+
+def test_only_a_worker_checks_leases_and_hears_cancels(
+    kind: str, pki: Pki, dictionary: Path, serve: ServeFn, sessions: list[zenoh.Session]
+) -> None:
+    """The lease check and the cancel put of a revoked lease (docs/protocol.md,
+    "Cancelled leases") pass the ACL for the worker role, and for nobody else."""
+    served = serve(_router(kind, pki, dictionary), jobs=1, tls=kind == "certificate")
+    worker = _client(served, sessions, **_identity(kind, "worker", pki))
+    monitor = _client(served, sessions, **_identity(kind, "monitor", pki))
+    heard: dict[str, list[bytes]] = {"worker": [], "monitor": []}
+    subscribers = [
+        session.declare_subscriber(
+            KEYS.cancel("w1"), lambda s, who=who: heard[who].append(s.payload.to_bytes())
+        )
+        for who, session in (("worker", worker), ("monitor", monitor))
+    ]
+    time.sleep(SETTLE_S)
+    check = LeaseCheck(job_id="j0", lease_id="forged.1", worker_id="w1").encode()
+    answers = [decode_lease_reply(p) for p in _replies(worker, KEYS.leases, check)]
+    assert [type(a) for a in answers] == [Cancel], "no such lease: answered Cancel"
+    assert _replies(monitor, KEYS.leases, check) == [], "a monitor checked a lease"
+    cancel = Cancel(job_id="j0", lease_id="l1", reason="job j0 already done").encode()
+    served.session.put(KEYS.cancel("w1"), cancel)
+    wait_for(lambda: heard["worker"] == [cancel], 5, "the worker hears its cancel")
+    time.sleep(SETTLE_S)
+    assert heard["monitor"] == [], "a monitor heard a cancel"
+    for subscriber in subscribers:
+        subscriber.undeclare()
 
 
 def test_authorised_worker_process_end_to_end(

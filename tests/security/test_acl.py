@@ -190,8 +190,9 @@ def test_monitor_cannot_pull_post_or_control(
 def test_only_a_worker_checks_leases_and_hears_cancels(
     kind: str, pki: Pki, dictionary: Path, serve: ServeFn, sessions: list[zenoh.Session]
 ) -> None:
-    """The lease check and the cancel put of a revoked lease (docs/protocol.md,
-    "Cancelled leases") pass the ACL for the worker role, and for nobody else."""
+    """The lease check and the orchestrator's cancel put (docs/protocol.md,
+    "Cancelled leases") pass the ACL for the worker role only; a worker cannot put
+    a cancel to another."""
     served = serve(_router(kind, pki, dictionary), jobs=1, tls=kind == "certificate")
     worker = _client(served, sessions, **_identity(kind, "worker", pki))
     monitor = _client(served, sessions, **_identity(kind, "monitor", pki))
@@ -207,6 +208,10 @@ def test_only_a_worker_checks_leases_and_hears_cancels(
     answers = [decode_lease_reply(p) for p in _replies(worker, KEYS.leases, check)]
     assert [type(a) for a in answers] == [Cancel], "no such lease: answered Cancel"
     assert _replies(monitor, KEYS.leases, check) == [], "a monitor checked a lease"
+    forger = _client(served, sessions, **_identity(kind, "worker", pki))
+    forger.put(KEYS.cancel("w1"), Cancel(job_id="j0", lease_id="l0").encode())
+    time.sleep(SETTLE_S)
+    assert heard == {"worker": [], "monitor": []}, "a worker put a cancel"
     cancel = Cancel(job_id="j0", lease_id="l1", reason="job j0 already done").encode()
     served.session.put(KEYS.cancel("w1"), cancel)
     wait_for(lambda: heard["worker"] == [cancel], 5, "the worker hears its cancel")

@@ -153,6 +153,10 @@ def test_acl_json_grants_exactly_the_roles(tmp_path: Path) -> None:
         ("ingress", "query", "altraj/ascent/results"),
         ("egress", "reply", "altraj/ascent/jobs"),
         ("egress", "reply", "altraj/ascent/results"),
+        ("ingress", "query", "altraj/ascent/leases"),
+        ("egress", "reply", "altraj/ascent/leases"),
+        ("ingress", "declare_subscriber", "altraj/ascent/cancel/*"),
+        ("egress", "put", "altraj/ascent/cancel/*"),
         ("ingress", "liveliness_token", "altraj/ascent/workers/*"),
     }
     assert all(r["permission"] == "allow" for r in acl["rules"])

@@ -14,7 +14,10 @@ recomputed or failed, from :func:`altraj.bench.faults.audit`.
 * ``two-orchestrators``: a second orchestrator started (``--resume``) on the store of
   a running one, on another port, with half the workers connected to it;
 * ``orchestrator-kills``: the orchestrator SIGKILLed while workers are in long jobs,
-  resumed at once.
+  resumed at once;
+* ``reissue-cancel``: a worker frozen (SIGSTOP) in the middle of a job until the job
+  is re-issued to another worker, then thawed so that its original result lands while
+  the copy computes; the copy should be cancelled, not computed to completion.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -56,6 +60,7 @@ class FaultRow:
     lost: int = 0
     duplicated: int = 0
     recomputed: int = 0  # evaluations run again although one had finished, or durable
+    completed_copies: int = 0  # evaluations of a job run to completion beyond its first
     failed: int = 0
     wall_s: float = 0.0
     notes: dict[str, Any] = field(default_factory=dict)
@@ -91,32 +96,40 @@ class Run:
         return proc
 
     def orchestrator(
-        self, *, resume: bool = False, listen: str | None = None, connect: tuple[str, ...] = ()
+        self,
+        *extra: str,
+        resume: bool = False,
+        listen: str | None = None,
+        connect: tuple[str, ...] = (),
     ) -> subprocess.Popen[bytes]:
         cmd = orchestrator_command(
             self.name, self.store, listen or self.endpoint, config=self.config, resume=resume,
             connect=connect,
         )  # fmt: skip
-        return self.spawn(cmd, f"orchestrator-{len(self.procs)}")
+        return self.spawn([*cmd, *extra], f"orchestrator-{len(self.procs)}")
 
-    def workers(self, n: int, connect: str | None = None, tag: str = "w") -> None:
+    def workers(self, n: int, *extra: str, connect: str | None = None, tag: str = "w") -> None:
         for i in range(n):
             cmd = worker_command(
                 self.name, connect or self.endpoint, f"{tag}{i}", self.adapter, self.args.cost
             )
-            self.spawn(cmd, f"{tag}{i}")
+            self.spawn([*cmd, *extra], f"{tag}{i}")
 
     def client(self, endpoint: str | None = None) -> Any:
         from altraj.common.session import client_transport, open_session
 
         return open_session(client_transport((endpoint or self.endpoint,)))
 
+    def evaluating(self) -> dict[int, str]:
+        """Evaluating process id -> job id, for the evaluations started and not ended."""
+        last: dict[int, dict[str, Any]] = {}
+        for e in read_evaluations(self.log if self.log.exists() else None):
+            last[int(e["pid"])] = e
+        return {pid: e["job_id"] for pid, e in last.items() if e["event"] == "start"}
+
     def busy(self) -> int:
         """Workers in the middle of an evaluation now."""
-        last: dict[int, str] = {}
-        for e in read_evaluations(self.log if self.log.exists() else None):
-            last[int(e["pid"])] = e["event"]
-        return sum(event == "start" for event in last.values())
+        return len(self.evaluating())
 
     def wait(self, predicate: Callable[[], bool], timeout: float = 60.0) -> bool:
         deadline = time.monotonic() + timeout
@@ -139,13 +152,15 @@ class Run:
         row.lost = len(set(result.lost) | set(result.missing))
         row.duplicated = len(set(result.duplicate_rows) | set(result.duplicate_finished))
         row.recomputed = len(result.recomputed) + result.re_executions
+        row.completed_copies = result.completed_copies
         row.failed = result.failed_rows
         row.wall_s = round(time.monotonic() - self.started, 1)
         row.notes["evaluations"] = result.evaluations
-        row.notes["rejected_results"] = sum(
-            p.read_text(errors="replace").count("rejected result")
-            for p in self.dir.glob(f"{self.name}-orchestrator-*.err")
-        )
+        logs = [
+            p.read_text(errors="replace") for p in self.dir.glob(f"{self.name}-orchestrator-*.err")
+        ]
+        for verdict in ("rejected", "duplicate"):
+            row.notes[f"{verdict}_results"] = sum(log.count(f"{verdict} result") for log in logs)
         return row
 
 
@@ -296,12 +311,64 @@ def orchestrator_kills(run: Run) -> FaultRow:
     return run.finish(orch, row)
 
 
+def reissue_cancel(run: Run) -> FaultRow:
+    """Freeze (SIGSTOP) a worker in the middle of a job until the orchestrator gives
+    the job up (``--reconnect-grace 1``) and another worker starts a copy; then thaw
+    it: its evaluation ran on in its child process, so its original result lands while
+    the copy computes. The workers run the audited model in a killable child
+    (``--job-timeout``), so a cancelled copy ends without its ``end`` line; a copy
+    computed to completion counts in ``completed_copies``. Needs jobs of a few
+    seconds (``--cost 4``): a copy shorter than the thawed worker's reconnection
+    completes before the original lands."""
+    row = FaultRow("job re-issued, original result lands (frozen worker)", 0)
+    orch = run.orchestrator("--reconnect-grace", "1")
+    run.workers(run.args.workers, "--job-timeout", repr(max(60.0, 20 * run.args.cost)))
+    for _ in range(run.args.kills):
+        if not run.wait(lambda: orch.poll() is not None or run.busy() > 0):
+            break
+        if orch.poll() is not None:
+            break
+        child, job_id = next(iter(run.evaluating().items()))
+        worker = _parent_pid(child)
+        os.kill(worker, signal.SIGSTOP)
+        try:
+            copied = run.wait(
+                lambda j=job_id, c=child: orch.poll() is not None or _copy_of(run, j, c)
+            )
+        finally:
+            os.kill(worker, signal.SIGCONT)
+        if orch.poll() is not None or not copied:
+            break
+        row.injected += 1  # a copy runs while the original result is on its way
+        run.wait(lambda j=job_id: orch.poll() is not None or _finished(run, j), 30.0)
+    return run.finish(orch, row)
+
+
+def _copy_of(run: Run, job_id: str, original: int) -> bool:
+    """True once a process other than ``original`` started evaluating ``job_id``."""
+    return any(j == job_id and pid != original for pid, j in run.evaluating().items())
+
+
+def _finished(run: Run, job_id: str) -> bool:
+    from altraj.orchestrator.journal import read_journal
+
+    events = read_journal(journal_of(run.store)) if journal_of(run.store).exists() else []
+    return any(e["event"] == "finished" and e["job_id"] == job_id for e in events)
+
+
+def _parent_pid(pid: int) -> int:
+    """The parent of process ``pid`` (Linux /proc): the worker of an isolated child."""
+    stat = Path(f"/proc/{pid}/stat").read_text()
+    return int(stat.rsplit(")", 1)[1].split()[1])
+
+
 SCENARIOS: dict[str, Callable[[Run], FaultRow]] = {
     "router-flaps": router_flaps,
     "phantom-pulls": phantom_pulls,
     "forged-results": forged_results,
     "two-orchestrators": two_orchestrators,
     "orchestrator-kills": orchestrator_kills,
+    "reissue-cancel": reissue_cancel,
 }
 
 
@@ -323,13 +390,17 @@ def print_table(rows: list[FaultRow], as_json: bool, report: dict[str, Any]) -> 
     if as_json:
         print(json.dumps({**report, "rows": [asdict(r) for r in rows]}, indent=2))
         return
-    print("| fault | injected | completed | lost | duplicated | recomputed | failed | notes |")
-    print("|---|---|---|---|---|---|---|---|")
+    print(
+        "| fault | injected | completed | lost | duplicated | recomputed "
+        "| computed to completion twice | failed | notes |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         notes = ", ".join(f"{k} {v}" for k, v in r.notes.items())
         print(
             f"| {r.fault} | {r.injected} | {'yes' if r.completed else 'NO'} | {r.lost} | "
-            f"{r.duplicated} | {r.recomputed} | {r.failed} | {notes}; wall {r.wall_s} s |"
+            f"{r.duplicated} | {r.recomputed} | {r.completed_copies} | {r.failed} | "
+            f"{notes}; wall {r.wall_s} s |"
         )
 
 

@@ -253,6 +253,9 @@ class Audit:
     a :class:`JournalWatcher`'s times, more than ``RACE_S`` after: ``raced`` counts
     those that started within it, leased before the job became durable),
     ``mismatched`` (a DoE y that no logged evaluation of that job produced).
+    ``completed_copies`` counts evaluations of a job that ran to completion beyond
+    its first (a re-issued copy not cancelled in time, or one that could not be: an
+    in-process adapter; at-least-once execution, so not an invariant).
     """
 
     completed: bool
@@ -262,6 +265,7 @@ class Audit:
     failed_rows: int = 0
     evaluations: int = 0
     re_executions: int = 0
+    completed_copies: int = 0
     raced: int = 0
     duplicate_rows: list[str] = field(default_factory=list)
     duplicate_finished: list[str] = field(default_factory=list)
@@ -348,6 +352,7 @@ def audit(
         for e in evaluations:
             if e["event"] == "end" and e["y"] is not None:
                 produced.setdefault(e["job_id"], []).append(e["y"])
+        result.completed_copies = sum(len(ys) - 1 for ys in produced.values())
         result.mismatched = [
             r.job_id
             for r in record.doe
@@ -538,6 +543,7 @@ SCENARIO_NAMES = (
     "forged-results",
     "two-orchestrators",
     "orchestrator-kills",
+    "reissue-cancel",
 )
 
 

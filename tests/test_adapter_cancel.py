@@ -15,23 +15,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_adapter_command import SOLVER, Z, pid_alive
 
 from altraj.worker.adapters.base import JobCancelled
 from altraj.worker.adapters.cancel import CancelSwitch
 from altraj.worker.adapters.process import group_alive
 from altraj.worker.adapters.registry import load_adapter
 from altraj.worker.models.representative import evaluate_point
-
-SOLVER = Path(__file__).parent / "fake_solvers" / "solver.py"
-Z = np.array([25_000.0, 6.5, 3.0, -2.0, 0.02, 80.0])
-
-
-def pid_alive(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except FileNotFoundError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] not in ("Z", "X")
 
 
 def wait_until(predicate: Callable[[], bool], timeout: float = 30.0) -> None:

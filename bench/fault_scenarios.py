@@ -121,11 +121,16 @@ class Run:
         return open_session(client_transport((endpoint or self.endpoint,)))
 
     def evaluating(self) -> dict[int, str]:
-        """Evaluating process id -> job id, for the evaluations started and not ended."""
+        """Evaluating process id -> job id, for the evaluations started and not ended
+        by a process that still exists (a killed one never logs its end)."""
         last: dict[int, dict[str, Any]] = {}
         for e in read_evaluations(self.log if self.log.exists() else None):
             last[int(e["pid"])] = e
-        return {pid: e["job_id"] for pid, e in last.items() if e["event"] == "start"}
+        return {
+            pid: e["job_id"]
+            for pid, e in last.items()
+            if e["event"] == "start" and Path(f"/proc/{pid}").exists()
+        }
 
     def busy(self) -> int:
         """Workers in the middle of an evaluation now."""
@@ -329,7 +334,10 @@ def reissue_cancel(run: Run) -> FaultRow:
         if orch.poll() is not None:
             break
         child, job_id = next(iter(run.evaluating().items()))
-        worker = _parent_pid(child)
+        try:
+            worker = _parent_pid(child)
+        except OSError:  # it ended meanwhile: try another
+            continue
         os.kill(worker, signal.SIGSTOP)
         try:
             copied = run.wait(
@@ -381,7 +389,11 @@ def run_scenarios(args: argparse.Namespace) -> list[FaultRow]:
         workdir.mkdir(parents=True, exist_ok=True)
         for name in names:
             print(f"scenario {name} ...", file=sys.stderr, flush=True)
-            rows.append(SCENARIOS[name](Run(workdir, name.replace("-", ""), args)))
+            run = Run(workdir, name.replace("-", ""), args)
+            try:
+                rows.append(SCENARIOS[name](run))
+            finally:  # a scenario that failed half-way leaves no process behind
+                stop_processes([p for p in run.procs if p.poll() is None], grace_s=5.0)
     return rows
 
 

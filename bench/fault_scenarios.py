@@ -84,6 +84,7 @@ class Run:
         )
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.procs: list[subprocess.Popen[bytes]] = []
+        self.worker_ids: dict[int, str] = {}  # pid -> worker id of the workers started
         self.env = dict(os.environ, ZENOH_LOG="error")
         self.started = time.monotonic()
 
@@ -113,7 +114,7 @@ class Run:
             cmd = worker_command(
                 self.name, connect or self.endpoint, f"{tag}{i}", self.adapter, self.args.cost
             )
-            self.spawn([*cmd, *extra], f"{tag}{i}")
+            self.worker_ids[self.spawn([*cmd, *extra], f"{tag}{i}").pid] = f"{tag}{i}"
 
     def client(self, endpoint: str | None = None) -> Any:
         from altraj.common.session import client_transport, open_session
@@ -325,7 +326,10 @@ def reissue_cancel(run: Run) -> FaultRow:
     computed to completion counts in ``completed_copies``. Needs jobs of a few
     seconds (``--cost 4``): a copy shorter than the thawed worker's reconnection
     completes before the original lands."""
+    from altraj.orchestrator.store import load_study
+
     row = FaultRow("job re-issued, original result lands (frozen worker)", 0)
+    frozen: dict[str, str] = {}  # job id -> the frozen worker's id
     orch = run.orchestrator("--reconnect-grace", "1")
     run.workers(run.args.workers, "--job-timeout", repr(max(60.0, 20 * run.args.cost)))
     for _ in range(run.args.kills):
@@ -348,8 +352,13 @@ def reissue_cancel(run: Run) -> FaultRow:
         if orch.poll() is not None or not copied:
             break
         row.injected += 1  # a copy runs while the original result is on its way
+        frozen[job_id] = run.worker_ids.get(worker, "?")
         run.wait(lambda j=job_id: orch.poll() is not None or _finished(run, j), 30.0)
-    return run.finish(orch, row)
+    run.finish(orch, row)
+    by = {r.job_id: r.worker for r in load_study(run.store).doe if r.job_id in frozen}
+    row.notes["original_recorded"] = sum(by.get(j) == w for j, w in frozen.items())
+    row.notes["copy_recorded"] = sum(j in by and by[j] != w for j, w in frozen.items())
+    return row
 
 
 def _copy_of(run: Run, job_id: str, original: int) -> bool:

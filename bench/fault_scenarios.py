@@ -121,14 +121,14 @@ class Run:
 
         return open_session(client_transport((endpoint or self.endpoint,)))
 
-    def evaluating(self) -> dict[int, str]:
-        """Evaluating process id -> job id, for the evaluations started and not ended
-        by a process that still exists (a killed one never logs its end)."""
+    def evaluating(self) -> dict[int, dict[str, Any]]:
+        """Evaluating process id -> its ``start`` event, for the evaluations started and
+        not ended by a process that still exists (a killed one never logs its end)."""
         last: dict[int, dict[str, Any]] = {}
         for e in read_evaluations(self.log if self.log.exists() else None):
             last[int(e["pid"])] = e
         return {
-            pid: e["job_id"]
+            pid: e
             for pid, e in last.items()
             if e["event"] == "start" and Path(f"/proc/{pid}").exists()
         }
@@ -332,12 +332,16 @@ def reissue_cancel(run: Run) -> FaultRow:
     frozen: dict[str, str] = {}  # job id -> the frozen worker's id
     orch = run.orchestrator("--reconnect-grace", "1")
     run.workers(run.args.workers, "--job-timeout", repr(max(60.0, 20 * run.args.cost)))
-    for _ in range(run.args.kills):
-        if not run.wait(lambda: orch.poll() is not None or run.busy() > 0):
-            break
-        if orch.poll() is not None:
-            break
-        child, job_id = next(iter(run.evaluating().items()))
+    while row.injected < run.args.kills and orch.poll() is None:
+        first_tries = [
+            (pid, e["job_id"])
+            for pid, e in run.evaluating().items()
+            if e["attempt"] == 1 and not _finished(run, e["job_id"])
+        ]  # not a copy: the frozen worker would miss its cancel and finish it meanwhile
+        if not first_tries:
+            time.sleep(0.1)
+            continue
+        child, job_id = first_tries[0]
         try:
             worker = _parent_pid(child)
         except OSError:  # it ended meanwhile: try another
@@ -363,7 +367,7 @@ def reissue_cancel(run: Run) -> FaultRow:
 
 def _copy_of(run: Run, job_id: str, original: int) -> bool:
     """True once a process other than ``original`` started evaluating ``job_id``."""
-    return any(j == job_id and pid != original for pid, j in run.evaluating().items())
+    return any(e["job_id"] == job_id and pid != original for pid, e in run.evaluating().items())
 
 
 def _finished(run: Run, job_id: str) -> bool:

@@ -147,3 +147,39 @@ def test_frozen_worker_job_reruns_and_late_result_is_refused(cluster: Cluster) -
     assert status["rejected"] + status["duplicates"] >= 1  # the late result was refused
     frozen.send_signal(signal.SIGTERM)
     assert frozen.wait(10) in (0, 143)
+
+
+def test_a_revoked_in_process_job_is_discarded_not_sent(cluster: Cluster) -> None:
+    """A client takes j0 and vanishes (token gone past the 0.5 s grace): j0 is re-issued
+    to a real worker running an in-process 4 s model. The client's original result
+    then lands and is accepted: the worker's lease is revoked, its call (which cannot
+    be interrupted) runs to its end and is discarded, never sent as a duplicate."""
+    cluster.start_orchestrator("--jobs", "1", "--reconnect-grace", "0.5", "--linger", "1")
+    with cluster.open_client() as session:
+        token = session.liveliness().declare_token(KEYS.worker("orig"))
+        pull = JobRequest(worker_id="orig").encode()
+        found: list[Job] = []
+
+        def pulled() -> bool:
+            reply = decode_job_reply(_get(session, KEYS.jobs, pull))
+            found.extend([reply] if isinstance(reply, Job) else [])
+            return bool(found)
+
+        wait_for(pulled, 10, "the client's job")
+        job = found[0]
+        token.undeclare()  # gone: after the grace, the job is re-issued
+        worker = cluster.start_worker("w1", "--cost", "4")
+        wait_for(lambda: _running_on(session, "w1") == job.job_id, 20, "the copy on w1")
+        original = Result(
+            job_id=job.job_id, lease_id=job.lease_id, worker_id="orig", attempt=job.attempt,
+            z=job.z, y=tuple(expected_y(np.array(job.z))), wall_s=1.0,
+        )  # fmt: skip
+        assert decode(Ack, _get(session, KEYS.results, original.encode())).status == "accepted"
+    summary = cluster.summary()["s1"]
+    assert summary["recorded_counts"] == {job.job_id: 1}
+    assert [r["worker"] for r in summary["returned"]] == ["orig"]
+    assert summary["status"]["revoked"] == 1 and summary["status"]["duplicates"] == 0
+    discarded = f"job {job.job_id} discarded"
+    wait_for(lambda: discarded in cluster.log("w1"), 10, "the copy discarded")
+    assert "duplicate" not in cluster.log("w1")
+    assert worker.poll() is None  # it went on asking for work

@@ -277,9 +277,10 @@ class Worker:
             self._watch.close()
             undeclare(token)
         if self.finished_reason:
+            cancelled = f" ({self.jobs_cancelled} cancelled)" if self.jobs_cancelled else ""
             self._say(
                 f"altraj worker {self.worker_id}: study {self.keys.study!r} finished "
-                f"({self.finished_reason}) after {self.jobs_done} jobs here; exiting"
+                f"({self.finished_reason}) after {self.jobs_done} jobs here{cancelled}; exiting"
             )
         return 0
 

@@ -28,7 +28,7 @@ pytestmark = pytest.mark.zenoh
 
 SOLVER = Path(__file__).resolve().parents[1] / "fake_solvers" / "solver.py"
 FAST_S = 4.0  # the solver's run on workers A and C [s]
-SLOW_S = 15.0  # on worker B: its copy would complete this long after it started [s]
+SLOW_S = 20.0  # on worker B: its copy would complete this long after it started [s]
 KILLED_WITHIN_S = 5.0  # from the original result's journaling to the copy's death
 
 
@@ -111,17 +111,18 @@ def test_reissued_copy_is_killed_when_the_original_result_lands(
         time.sleep(1.0)  # the cancel was put while B could not hear it
         workers["wB"].send_signal(signal.SIGCONT)
     wait_for(lambda: not pid_alive(copy_pid), KILLED_WITHIN_S + 3.0 * lost_put, "copy killed")
-    assert copy_attempt >= 2
-    time.sleep(max(0.0, copy_started + SLOW_S + 1.0 - time.monotonic()))
+    assert copy_attempt >= 2 and time.monotonic() < copy_started + SLOW_S  # killed, not done
     assert ("done", copy_pid, "wB", job_id, copy_attempt) not in solver_runs(log)
-    assert not list((tmp_path / "runs-wB").glob(f"*-a{copy_attempt}")), "copy's dir left"
+    wait_for(lambda: not list((tmp_path / "runs-wB").glob("*")), 5, "the copy's dir deleted")
+    wait_for(lambda: f"job {job_id} discarded" in faults.log("wB"), 5, "wB to drop the copy")
+    assert f"job {job_id} cancelled by the orchestrator" in faults.log("wB")
+    workers["wB"].kill()  # done with it: the study's last job is not left to the slow node
     summary = faults.finish()
     assert summary["exact_calls"] == 3
     assert faults.finished_ids().count(job_id) == 1
     assert f"duplicate result job={job_id}" not in faults.run_log()
     completed = [r for r in solver_runs(log) if r[0] == "done" and r[3] == job_id]
     assert [r[2] for r in completed] == ["wA"], "the job was computed to completion twice"
-    assert f"job {job_id} cancelled by the orchestrator" in faults.log("wB")
 
 
 def worker_command(faults: FaultCluster, worker_id: str, config: Path) -> list[str]:

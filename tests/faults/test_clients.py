@@ -69,9 +69,11 @@ def test_a_drain_worker_waits_for_its_study_to_be_served(faults: FaultCluster) -
     faults.start_router(faults.endpoint)
     cmd = faults.worker_command_for("drainer", cost_s=0.02)
     drainer = faults.start([*cmd, "--drain"], "drainer")
-    time.sleep(3.0)
+    # Under load the worker's start-up alone can take seconds: wait for its line,
+    # then check that it keeps waiting rather than exiting (the bug: gone in 0.3 s).
+    wait_for(lambda: "waiting for study" in faults.log("drainer"), 30.0, "the waiting line")
+    time.sleep(2.0)
     assert drainer.poll() is None, faults.log("drainer")
-    assert "waiting for study" in faults.log("drainer")
     faults.configure(budget=8, initial_points=6)
     faults.start_study(listen=free_endpoint(), connect=[faults.endpoint])
     assert drainer.wait(timeout=60) == 0, faults.log("drainer")

@@ -107,6 +107,7 @@ class View:
             out.append(
                 f"jobs     done {d.done}  running {d.running}  queued {d.queued}  "
                 f"failed {d.failed}  requeued {d.requeued}  rejected {d.rejected}"
+                f"{f'  revoked {d.revoked}' if d.revoked else ''}"
                 f"{'  PAUSED' if d.paused else ''}   (status {when})"
             )
             out.append(f"workers  {len(d.workers)} live, {idle} idle")

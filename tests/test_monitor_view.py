@@ -12,8 +12,9 @@ def _progress(event: str, seq: int = 0, t: float | None = None, **data) -> Progr
     return Progress(study="s", seq=seq, time=t or time.time(), event=event, data=data)
 
 
-def _status(**study) -> Status:
+def _status(revoked: int = 0, **study) -> Status:
     dispatcher = DispatcherStatus(
+        revoked=revoked,
         queued=0,
         running=2,
         done=30,
@@ -91,3 +92,13 @@ def test_events_read_as_one_short_line():
     assert "job doe-01 requeued on w1 (attempt 2): xxx" in describe_event(
         _progress("job", job_id="doe-01", state="requeued", worker_id="w1", attempt=2, reason="xxx")
     )
+
+
+def test_view_shows_revoked_leases_only_when_there_are_some():
+    """A re-issued copy cancelled when its original result landed counts as revoked."""
+    quiet, busy = View("s"), View("s")
+    quiet.on_status(_status(state="running"))
+    busy.on_status(_status(revoked=3, state="running"))
+    assert "revoked" not in "\n".join(quiet.lines())
+    jobs = next(line for line in busy.lines() if line.startswith("jobs"))
+    assert "revoked 3" in jobs and len(jobs) <= WIDTH

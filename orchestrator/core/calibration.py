@@ -17,8 +17,10 @@ signal variance (the noise stays at its fitted value). The posterior over log th
 is approximated by N(theta-hat, H^-1) (MacKay 1992; R&W Sec. 5.2 with a flat prior),
 eigenvalues of H floored at 1 / :data:`MAX_LOG_SD`^2 (directions the likelihood does
 not constrain, e.g. a length scale at its upper bound, get a log-sd of
-:data:`MAX_LOG_SD`: a weak prior around theta-hat, instead of an improper one), draws
-clipped to the bounds. The predictive is the mixture over the draws; its covariance
+:data:`MAX_LOG_SD`: a weak prior around theta-hat, instead of an improper one). The
+prior is flat in log theta inside the bounds and zero outside, so the proposal is
+truncated to the bounds (rejection) and each draw weighted by likelihood / proposal
+density. The predictive is the mixture over the draws; its covariance
 about the plug-in mean mu-hat at points Z is
 
     E_s[ C_s(Z) + (mu_s(Z) - mu-hat(Z)) (mu_s(Z) - mu-hat(Z))^T ],
@@ -52,13 +54,15 @@ PROPOSAL_WIDENING = 3.0
 """Proposal standard deviations are this multiple of the Laplace ones."""
 MAX_LOG_SD = 8.0
 """Largest posterior standard deviation of a log hyperparameter: directions the
-likelihood leaves flat spread over the whole bounds (clipped). Measured: 2.0 held 71 %,
+likelihood leaves flat spread over the whole bounds. Measured: 2.0 held 71 %,
 4.0 83 %, 8.0 90 % at n = 20 (6 draws, tests/test_calibration.py setting)."""
 BOUND_TOL = 1e-6
 """A log hyperparameter within this of a bound sits at it."""
 STATIONARY_GRAD = 1.0
 """A projected log-likelihood gradient above this [nats per log unit] means the
 optimiser stopped short of a stationary point."""
+MAX_REJECTION_ROUNDS = 20
+"""Batches of 4 x n proposal draws tried for n inside the bounds (:func:`_inside_draws`)."""
 NEGLIGIBLE_WEIGHT = 1e-3
 """Draws below this importance weight (for every output) are left out of the covariance."""
 
@@ -112,6 +116,27 @@ def hyperparameter_mixture(
         return _mixture(bank, z, y, n_draws, rng)
 
 
+def _inside_draws(
+    centre: Array, sd: Array, V: Array, lo: Array, hi: Array, n: int, rng: np.random.Generator
+) -> Array:
+    """``n`` standard-normal vectors u whose proposal draws centre + (u sd) V^T lie inside
+    [lo, hi]: the proposal truncated to the prior's support by rejection, so that
+    likelihood / proposal density is the right importance weight (the truncation's
+    normalising constant cancels in self-normalised weights). Clipping instead would
+    weight a draw far outside by the proposal density where it was drawn but evaluate
+    it at the bound: in a flat direction the weights then grow as exp(u^2 / 2) and a
+    few extreme draws take all the weight. ``centre`` must lie inside the box; after
+    :data:`MAX_REJECTION_ROUNDS` rounds the remaining rows are u = 0 (the centre)."""
+    kept: list[Array] = []
+    for _ in range(MAX_REJECTION_ROUNDS):
+        u = rng.standard_normal((4 * n, len(centre)))
+        x = centre + (u * sd) @ V.T
+        kept.extend(u[np.all((x >= lo) & (x <= hi), axis=1)])
+        if len(kept) >= n:
+            return np.asarray(kept[:n])
+    return np.vstack([np.reshape(kept, (-1, len(centre))), np.zeros((n - len(kept), len(centre)))])
+
+
 def _mixture(
     bank: GPBank, z: Array, y: Array, n_draws: int, rng: np.random.Generator
 ) -> HyperparameterMixture:
@@ -132,8 +157,8 @@ def _mixture(
             H[:, a] = -(g[free] - g0[free]) / HESSIAN_STEP
         w, V = np.linalg.eigh(0.5 * (H + H.T))
         sd = np.minimum(PROPOSAL_WIDENING / np.sqrt(np.maximum(w, MAX_LOG_SD**-2)), MAX_LOG_SD)
-        u = rng.standard_normal((n_draws, len(free)))
-        draws[:, j, free] = np.clip(theta[j, free] + (u * sd) @ V.T, lo[free], hi[free])
+        u = _inside_draws(theta[j, free], sd, V, lo[free], hi[free], n_draws, rng)
+        draws[:, j, free] = theta[j, free] + (u * sd) @ V.T
         log_q[:, j] = -0.5 * np.sum(u**2, axis=1)
     banks, lml = zip(*(_conditioned(bank, z, y, t) for t in draws), strict=True)
     log_w = np.array(lml) - log_q

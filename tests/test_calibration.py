@@ -64,3 +64,22 @@ def test_fit_warnings_name_a_length_scale_at_its_bound():
         "CD GP" in line and "length scale of" in line and "upper bound 100" in line
         for line in lines
     ), lines
+
+
+def test_mixture_draws_are_truncated_to_the_bounds_not_piled_on_them():
+    """A length scale at its upper bound: clipping would put about half the draws exactly
+    on the bound (weighted as if they were where they were drawn); the truncated
+    proposal draws them inside."""
+    rng = np.random.default_rng(0)
+    X = rng.uniform(size=(15, 6))
+    Y = np.column_stack([np.sin(3 * X[:, 0]), X[:, 1], np.cos(X[:, 0]), X[:, 0] + X[:, 2]])
+    bank = GPBank(UNIT, SurrogateConfig(restarts=1), seed=0)
+    bank.fit(X, Y, warm_start=False)
+    lo, hi = bank.bounds[:6, 0], bank.bounds[:6, 1]
+    assert np.any(bank.theta[:, :6] >= hi - 1e-6)  # the case: some length scale at its bound
+    mixture = hyperparameter_mixture(bank, X, Y, 32, rng)
+    thetas = np.stack([b.theta[:, :6] for b in mixture.banks])
+    assert np.all((thetas >= lo) & (thetas <= hi))
+    on_bound = np.isclose(thetas, hi, rtol=0.0, atol=1e-9) | np.isclose(thetas, lo, atol=1e-9)
+    at_fit = np.isclose(thetas, bank.theta[None, :, :6], rtol=0.0, atol=1e-12)
+    assert not np.any(on_bound & ~at_fit)

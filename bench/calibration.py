@@ -45,6 +45,8 @@ from altraj.orchestrator.store import TrajectoryArrays
 from altraj.orchestrator.study import Study
 
 FIRST_PHASE_ITERATION = 5
+STAGNATION_SWEEP = (1e-4, 3e-5, 1e-5, 3e-6, 1e-6)
+"""Stagnation tolerances replayed on the same studies (:func:`stagnation_sweep`)."""
 VARIABLES = ("alt", "mach")
 
 
@@ -136,15 +138,43 @@ def run_study(
     return result
 
 
-def stagnation_index(rows: list[IterationRow], config: StudyConfig) -> int | None:
-    """Iteration at which the paper's stagnation rule would have stopped (None: never)."""
+def stagnation_index(rows: list[IterationRow], tolerance: float, patience: int) -> int | None:
+    """Iteration at which the paper's stagnation rule (change below ``tolerance`` for
+    ``patience`` iterations in a row) would have stopped (None: never)."""
     below = 0
     for k, row in enumerate(rows):
-        quiet = row.change is not None and row.change < config.stop.tolerance
+        quiet = row.change is not None and row.change < tolerance
         below = below + 1 if quiet else 0
-        if below >= config.stop.patience:
+        if below >= patience:
             return k
     return None
+
+
+def stagnation_sweep(
+    studies: list[StudyRows], tolerances: list[float], error_tolerance: float, patience: int
+) -> list[dict[str, Any]]:
+    """The stagnation stop replayed at each of ``tolerances``: how many studies it
+    stops, the median calls there and the fraction whose true error (max of h, Mach)
+    is below ``error_tolerance`` [%]. The fair baseline for the error stop: the
+    stagnation tolerance a user would have to pick to be as reliable, and its calls."""
+    out = []
+    for tolerance in tolerances:
+        stops = [
+            s.rows[k]
+            for s in studies
+            if (k := stagnation_index(s.rows, tolerance, patience)) is not None
+        ]
+        below = [max(r.true_pct) < error_tolerance for r in stops]
+        out.append(
+            {
+                "tolerance": tolerance,
+                "reached": len(stops),
+                "studies": len(studies),
+                "median_calls": float(np.median([r.n_calls for r in stops])) if stops else None,
+                "reliability": float(np.mean(below)) if stops else None,
+            }
+        )
+    return out
 
 
 def error_stop_index(rows: list[IterationRow], tolerance: float) -> int | None:
@@ -169,7 +199,7 @@ def summarise(studies: list[StudyRows], config: StudyConfig, level: float) -> di
     error_stops, stagnation_stops = [], []
     tol = config.stop.error_tolerance
     for s in studies:
-        k_stag = stagnation_index(s.rows, config)
+        k_stag = stagnation_index(s.rows, config.stop.tolerance, config.stop.patience)
         for k, row in enumerate(s.rows[FIRST_PHASE_ITERATION:], FIRST_PHASE_ITERATION):
             after = k_stag is not None and k >= k_stag
             phases["after_stagnation" if after else "before_stagnation"].append(row)
@@ -205,6 +235,9 @@ def summarise(studies: list[StudyRows], config: StudyConfig, level: float) -> di
             "stops": error_stops,
         },
         "stagnation_stop": {"stops": stagnation_stops},
+        "stagnation_sweep": stagnation_sweep(
+            studies, list(STAGNATION_SWEEP), tol, config.stop.patience
+        ),
         "cost": {
             "estimate_over_trajectory_median": float(np.median(ratio)) if ratio else None,
             "band_over_trajectory_median": float(np.median(band_ratio)) if band_ratio else None,
@@ -253,7 +286,16 @@ def markdown(summary: dict[str, Any]) -> str:
         f"{_fmt(reliability)} of those; estimate cost "
         f"{summary['cost']['estimate_over_trajectory_median']:.2f}x the mean trajectory"
         + _ratio_note(summary["cost"]),
+        "",
+        "| stagnation tolerance | stops | median calls | true error below the tolerance |",
+        "|---|---|---|---|",
     ]
+    for x in summary["stagnation_sweep"]:
+        calls = "-" if x["median_calls"] is None else f"{x['median_calls']:g}"
+        lines.append(
+            f"| {x['tolerance']:g} | {x['reached']}/{x['studies']} | {calls} "
+            f"| {_fmt(x['reliability'])} |"
+        )
     return "\n".join(lines)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+from altraj.bench.calibration import IterationRow, StudyRows, stagnation_sweep
 from altraj.orchestrator.cli import main
 
 
@@ -20,3 +21,30 @@ def test_calibration_bench_json(capsys, tmp_path):
     row = doc["studies"][0]["rows"][-1]
     assert row["estimated_pct"][0] > 0 and row["true_pct"][0] > 0
     assert json.loads((tmp_path / "c.json").read_text())["seeds"] == 1
+
+
+def _row(calls: int, change: float | None, true_max: float) -> IterationRow:
+    return IterationRow(
+        calls, change, [0.0, 0.0], [true_max, 0.0], [1.0, 1.0], None, 1.0, 1.0, None
+    )
+
+
+def test_stagnation_sweep_replays_each_tolerance_on_the_same_rows():
+    """Two studies whose change falls 1e-3 -> 1e-6; a tighter tolerance stops later, at a
+    smaller true error, and a tolerance never reached stops nothing."""
+    changes = [None, 1e-3, 5e-5, 5e-5, 2e-6, 2e-6, 2e-6]
+    errors = [1.0, 0.1, 0.02, 0.02, 0.005, 0.004, 0.003]
+    studies = [
+        StudyRows(
+            seed,
+            rows=[
+                _row(20 + 2 * k + seed, c, e)
+                for k, (c, e) in enumerate(zip(changes, errors, strict=True))
+            ],
+        )
+        for seed in (0, 1)
+    ]
+    loose, tight, never = stagnation_sweep(studies, [1e-4, 3e-6, 1e-7], 0.01, patience=2)
+    assert (loose["reached"], loose["median_calls"], loose["reliability"]) == (2, 26.5, 0.0)
+    assert (tight["reached"], tight["median_calls"], tight["reliability"]) == (2, 30.5, 1.0)
+    assert never["reached"] == 0 and never["median_calls"] is None

@@ -364,9 +364,9 @@ class _Recorder:
         self._target = 0
         self._reached = threading.Event()
 
-    def record(self, result: Any) -> None:
+    def record(self, results: Any) -> None:
         with self._lock:
-            self.results.append(result)
+            self.results.extend(results)
             if len(self.results) >= self._target:
                 self._reached.set()
 

@@ -107,7 +107,7 @@ def measure(workers: int, jobs: int, processes: int, timeout: float) -> LoadRepo
     dispatcher = Dispatcher(
         session,
         STUDY,
-        record=lambda r: recorded.update([r.job_id]),
+        record=lambda results: recorded.update(r.job_id for r in results),
         config=DispatcherConfig(lease_s=60.0, hold_s=5.0),
     )
     evaluator = ZenohEvaluator(dispatcher)

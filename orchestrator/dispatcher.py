@@ -6,12 +6,15 @@ Delivery is at-least-once execution, exactly-once recording (docs/protocol.md):
   a :class:`~altraj.common.messages.Job` (the worker now holds a lease on it) or held up
   to ``hold_s`` and answered :class:`~altraj.common.messages.NoJob`;
 * results come back by a get on ``altraj/<study>/results``, answered with an
-  :class:`~altraj.common.messages.Ack` only after ``record(result)`` returned, i.e. once
-  the caller's store made it durable; the ack may carry the worker's next job;
+  :class:`~altraj.common.messages.Ack` only after ``record(results)`` returned, i.e. once
+  the caller's store made it durable; results that arrive together are recorded by
+  one call (one group commit: one fsync for all) before any is acknowledged; the ack
+  may carry the worker's next job;
 * only a live, registered worker (its liveliness token is seen) gets a lease: a
   pull from anyone else is held briefly (the token may be on its way), then
   answered NoJob; a lease is an unguessable token bound to the worker that pulled
-  it, handed to ``on_lease`` (the store journals it) before the job goes out;
+  it, handed to ``on_lease`` (the store journals it; leases given together in one call)
+  before the job goes out;
 * a lease ends at the ack, when the worker asks for work again, or when the job's
   deadline passes; the job is then re-queued, up to ``max_attempts`` leases, then
   reported as failed. A worker whose token disappears (a crash, or only the link:
@@ -29,14 +32,15 @@ Delivery is at-least-once execution, exactly-once recording (docs/protocol.md):
 * :meth:`Dispatcher.stop_leasing` (a ``stop`` command, a signal): no lease is given
   from that instant; the running jobs still report.
 
-Threads: pulls and results are handled on the Python threads that zenoh-python
-runs the jobs and results queryables' callbacks on (never the Zenoh network
-threads), so a job goes out and a result is acknowledged without a further
-thread hop; liveliness, status, control, held pulls and deadlines are handled
-on one dispatcher thread. Every handler runs under one lock, so they never
-interleave (the protocol logic is sequential); ``record`` may take its time
-(e.g. an fsync) without blocking the Zenoh session: only the results
-callback's own queue waits. :meth:`Dispatcher.submit` and the counters are
+Threads: pulls are handled on the Python thread that zenoh-python runs the jobs
+queryable's callback on (never the Zenoh network threads), so a job goes out
+without a further thread hop; results wait on a channel handler drained by one
+results thread, which takes every result waiting (up to ``MAX_RESULT_BATCH``) and
+answers them together; liveliness, status, control, held pulls and deadlines are
+handled on one dispatcher thread. Every handler runs under one lock, so they never
+interleave (the protocol logic is sequential); ``record`` may take its time (e.g.
+an fsync) without blocking the Zenoh session: the results that arrive meanwhile
+wait on the channel and form the next group commit. :meth:`Dispatcher.submit` and the counters are
 safe to call from any thread. Progress events are encoded and put only while a
 subscriber matches the progress key (their ``seq`` still counts every event).
 The caller opens and closes the session.
@@ -50,7 +54,7 @@ import secrets
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
@@ -84,13 +88,15 @@ from altraj.worker.adapters.base import FailureClass
 
 log = logging.getLogger("altraj.dispatcher")
 
-RecordFn = Callable[[EvaluationResult], None]
-LeaseFn = Callable[[str, str, str], None]  # (job id, lease token, worker id)
+RecordFn = Callable[[Sequence[EvaluationResult]], None]
+LeaseFn = Callable[[Sequence[tuple[str, str, str]]], None]  # (job id, lease token, worker id) each
 StatusFn = Callable[[], Mapping[str, Any]]
 ControlFn = Callable[[], None]
 _TICK_S = 0.05  # how often held pulls and lease deadlines are checked
 MAX_UNREGISTERED = 256  # pulls of unregistered clients held at once; beyond, refused at once
 MAX_STATUS_WORKERS = 200  # workers listed in a status reply (all are counted)
+RESULTS_FIFO = 1024  # result queries waiting for the results thread
+MAX_RESULT_BATCH = 256  # results answered together (one group commit) at most
 
 
 class DispatcherError(UserError, RuntimeError):
@@ -182,10 +188,12 @@ class _Verdict:
 class Dispatcher:
     """Serves one study's jobs to Zenoh workers.
 
-    ``record(result)`` must make a final result durable before returning (it runs
-    on the dispatcher thread; an exception means "not recorded": the worker is
-    told to retry). ``status()`` returns the study's part of the status snapshot
-    (JSON-able; called on the dispatcher thread). ``on_control`` maps "pause",
+    ``record(results)`` must make final results durable before returning, all of
+    them together or none (it runs on the results or the dispatcher thread; an
+    exception means "not recorded": the workers are told to retry). ``on_lease(leases)``
+    journals (job id, lease token, worker id) triples before they go out. ``status()``
+    returns the study's part of the status snapshot (JSON-able; called on the
+    dispatcher thread). ``on_control`` maps "pause",
     "resume", "stop" to callbacks run after the dispatcher's own handling.
     Submit the jobs to resume (same ids) before :meth:`start`.
     """
@@ -233,6 +241,7 @@ class Dispatcher:
         # borrow error ("Already borrowed"): the two are serialised by this lock
         self._publish_lock = threading.Lock()
         self._thread: threading.Thread | None = None
+        self._results_thread: threading.Thread | None = None
         self._closed = False
 
     # -- lifecycle -----------------------------------------------------------------
@@ -249,11 +258,16 @@ class Dispatcher:
         self._thread.start()
         self._publisher = s.declare_publisher(keys.progress)
         self._listened = self._publisher.matching_status.matching
+        results = s.declare_queryable(keys.results, zenoh.handlers.FifoChannel(RESULTS_FIFO))
+        self._results_thread = threading.Thread(
+            target=self._drain_results, args=(results,), name="altraj-results", daemon=True
+        )
+        self._results_thread.start()
         self._declared = [
             self._publisher,
             self._publisher.declare_matching_listener(self._on_matching),
             s.declare_queryable(keys.jobs, self._served(self._on_pull)),
-            s.declare_queryable(keys.results, self._served(self._on_result)),
+            results,
             s.declare_queryable(keys.status, lambda q: self._events.put(("status", q))),
             s.declare_queryable(keys.control, lambda q: self._events.put(("control", q))),
             s.liveliness().declare_subscriber(keys.workers, self._on_liveliness, history=True),
@@ -270,6 +284,8 @@ class Dispatcher:
         for entity in reversed(self._declared):
             undeclare(entity)
         self._declared.clear()
+        if self._results_thread is not None:
+            self._results_thread.join()  # undeclared: its recv() has returned
         if self._thread is not None:
             self._events.put(("stop", None))
             self._thread.join()
@@ -551,38 +567,40 @@ class Dispatcher:
         query.reply(self.keys.jobs, self._job_message(job).encode())
         self._job_event(job, "running")
 
-    def _lease_next(self, worker_id: str) -> Job | None:
-        """Lease the next queued job to ``worker_id``; its wire message, or None."""
-        with self._lock:
-            job = self._lease_locked(worker_id)
-        if job is None:
-            return None
-        self._job_event(job, "running")
-        return self._job_message(job)
-
     def _lease_locked(self, worker_id: str) -> _Job | None:
         """Pop the next queued job and lease it to ``worker_id`` (caller holds ``_lock``)."""
-        if not self._queue or self._paused or self._stopping or worker_id not in self._live:
-            return None
-        job = self._jobs[self._queue.popleft()]
-        lease_id = secrets.token_hex(16)  # unguessable: a result must quote it
-        if self._on_lease is not None:
-            try:
-                self._on_lease(job.job_id, lease_id, worker_id)  # journaled before it goes out
+        return self._lease_many_locked([worker_id])[0]
+
+    def _lease_many_locked(self, worker_ids: Sequence[str]) -> list[_Job | None]:
+        """Pop the next queued job for each worker and lease it to that worker; the
+        leases are journaled by one ``on_lease`` call (a group commit) before any goes
+        out. None for a worker that gets no job (caller holds ``_lock``)."""
+        picked: list[tuple[_Job, str, str] | None] = []
+        for worker_id in worker_ids:
+            if not self._queue or self._paused or self._stopping or worker_id not in self._live:
+                picked.append(None)
+                continue
+            lease_id = secrets.token_hex(16)  # unguessable: a result must quote it
+            picked.append((self._jobs[self._queue.popleft()], lease_id, worker_id))
+        leases = [p for p in picked if p is not None]
+        if leases and self._on_lease is not None:
+            try:  # journaled before they go out
+                self._on_lease([(job.job_id, lease_id, worker) for job, lease_id, worker in leases])
             except Exception as exc:
-                self._queue.appendleft(job.job_id)
-                log.error(
-                    "job %s: could not journal its lease, not handed out: %s", job.job_id, exc
-                )
-                return None
-        job.state = JobState.RUNNING
-        self._running[job.job_id] = job
-        job.lease_id = lease_id
-        job.leases[lease_id] = worker_id
-        job.worker_id = worker_id
-        job.deadline = time.monotonic() + self.config.lease_s
-        job.orphaned_at = None
-        return job
+                for job, _, _ in reversed(leases):
+                    self._queue.appendleft(job.job_id)
+                log.error("could not journal %d lease(s), not handed out: %s", len(leases), exc)
+                return [None] * len(picked)
+        deadline = time.monotonic() + self.config.lease_s
+        for job, lease_id, worker_id in leases:
+            job.state = JobState.RUNNING
+            self._running[job.job_id] = job
+            job.lease_id = lease_id
+            job.leases[lease_id] = worker_id
+            job.worker_id = worker_id
+            job.deadline = deadline
+            job.orphaned_at = None
+        return [None if p is None else p[0] for p in picked]
 
     def _job_message(self, job: _Job) -> Job:
         """The wire message of a job just leased."""
@@ -699,7 +717,7 @@ class Dispatcher:
             message=message,
         )
         try:
-            self._record(result)
+            self._record([result])
         except Exception as exc:
             log.error("job %s: could not record its failure: %s", job.job_id, exc)
         self._mark_final(job, result)
@@ -721,36 +739,96 @@ class Dispatcher:
 
     # -- results ---------------------------------------------------------------------
 
-    def _on_result(self, query: zenoh.Query) -> None:
-        try:
-            result = decode(Result, _payload(query))
-        except MessageError as exc:
-            self._reject(query, None, None, exc.reason)
-            return
-        verdict = self._judge(result)
-        if verdict.status == "rejected":
-            self._reject(query, result.job_id, result.worker_id, verdict.reason)
-            return
-        if verdict.status == "duplicate":
-            log.warning("duplicate result job=%s worker=%s", result.job_id, result.worker_id)
-            with self._lock:
-                self._counters.duplicates += 1
-        if verdict.final is not None and verdict.job is not None:
+    def _drain_results(self, results: Any) -> None:
+        """The results thread: take every result query waiting on the channel (up to
+        :data:`MAX_RESULT_BATCH`) and answer them together under the handler lock,
+        until the queryable is undeclared."""
+        handler = results.handler  # its recv() returns when undeclare() closes it
+        while True:
             try:
-                self._record(verdict.final)
-            except Exception as exc:  # not durable: no ack, the worker re-sends
-                log.error("job %s: record failed, not acknowledged: %s", result.job_id, exc)
-                query.reply_err(f"not recorded: {exc}".encode())
+                batch = [handler.recv()]
+                while len(batch) < MAX_RESULT_BATCH and (query := handler.try_recv()) is not None:
+                    batch.append(query)
+            except zenoh.ZError:  # closed: the dispatcher is closing
                 return
-            self._mark_final(verdict.job, verdict.final)
-        elif verdict.job is not None:  # transient failure with attempts left
-            self._lease_lost(verdict.job, verdict.reason)
-        next_job = None
-        if result.want_job:
+            with self._serve:
+                try:
+                    if self._closed:
+                        for query in batch:
+                            query.reply_err(b"orchestrator stopping")
+                    else:
+                        self._on_results(batch)
+                except Exception:
+                    log.exception("dispatcher failed handling %d result(s)", len(batch))
+                finally:
+                    for query in batch:
+                        query.drop()
+
+    def _on_results(self, queries: Sequence[zenoh.Query]) -> None:
+        """Answer results that arrived together. Each is validated and judged; the final
+        ones are recorded by one ``record`` call (one group commit) and only then is any
+        acknowledged; if that call fails, none is (every worker re-sends). The next
+        jobs the acks carry are leased together (one ``on_lease`` call)."""
+        judged: list[tuple[zenoh.Query, Result, _Verdict]] = []
+        claimed: set[str] = set()  # jobs finished by a result of this batch
+        for query in queries:
+            try:
+                result = decode(Result, _payload(query))
+            except MessageError as exc:
+                self._reject(query, None, None, exc.reason)
+                continue
+            verdict = self._judge(result)
+            if verdict.final is not None and result.job_id in claimed:
+                verdict = _Verdict("duplicate", "job already done")
+            if verdict.status == "rejected":
+                self._reject(query, result.job_id, result.worker_id, verdict.reason)
+                continue
+            if verdict.final is not None:
+                claimed.add(result.job_id)
+            judged.append((query, result, verdict))
+        finals = [verdict.final for _, _, verdict in judged if verdict.final is not None]
+        if finals:
+            try:
+                self._record(finals)
+            except Exception as exc:  # not durable: no ack, the workers re-send
+                log.error("%d result(s): record failed, not acknowledged: %s", len(finals), exc)
+                for query, _, _ in judged:
+                    query.reply_err(f"not recorded: {exc}".encode())
+                return
+        for _, result, verdict in judged:
+            if verdict.status == "duplicate":
+                log.warning("duplicate result job=%s worker=%s", result.job_id, result.worker_id)
+                with self._lock:
+                    self._counters.duplicates += 1
+            if verdict.final is not None and verdict.job is not None:
+                self._mark_final(verdict.job, verdict.final)
+            elif verdict.job is not None:  # transient failure with attempts left
+                self._lease_lost(verdict.job, verdict.reason)
+        next_jobs = self._lease_to_senders([result for _, result, _ in judged])
+        for query, result, verdict in judged:
+            ack = Ack(
+                job_id=result.job_id,
+                status=verdict.status,
+                reason=verdict.reason,
+                job=next_jobs.get(id(result)),
+            )
+            query.reply(self.keys.results, ack.encode())
+
+    def _lease_to_senders(self, results: Sequence[Result]) -> dict[int, Job]:
+        """Lease a next job to each worker that asked for one with its result (the last
+        result of a worker in the batch carries it), the leases journaled together;
+        ``id(result)`` -> the job's wire message."""
+        wanting = {r.worker_id: r for r in results if r.want_job}
+        for result in wanting.values():
             self._worker_is_idle(result.worker_id, result.capabilities)
-            next_job = self._lease_next(result.worker_id)
-        ack = Ack(job_id=result.job_id, status=verdict.status, reason=verdict.reason, job=next_job)
-        query.reply(self.keys.results, ack.encode())
+        with self._lock:
+            jobs = self._lease_many_locked(list(wanting))
+        out = {}
+        for result, job in zip(wanting.values(), jobs, strict=True):
+            if job is not None:
+                self._job_event(job, "running")
+                out[id(result)] = self._job_message(job)
+        return out
 
     def _judge(self, result: Result) -> _Verdict:
         """Decide what a result means for its job (no side effect besides reading state)."""

@@ -61,11 +61,11 @@ def serve_study(
         dispatcher = Dispatcher(
             session,
             study_name,
-            record=lambda result: holder["study"].record_result(result),
+            record=lambda results: holder["study"].record_results(results),
             status=lambda: holder["study"].status(),
             on_control={"stop": lambda: holder["study"].request_stop()},
             config=dispatcher_config,
-            on_lease=store.leased,
+            on_lease=store.leased_many,
         )
         evaluator = ZenohEvaluator(dispatcher, queue_allowance=queue_allowance)
         stack.callback(evaluator.close)

@@ -518,12 +518,17 @@ class StudyStore:
             os_lock.release()
             raise
 
-    def leased(self, job_id: str, lease_id: str, worker_id: str) -> None:
-        """Journal a lease (so that, after a restart, its result is still recognised)."""
+    def leased_many(self, leases: Sequence[tuple[str, str, str]]) -> None:
+        """Journal leases (job id, lease token, worker id) with one fsync (group commit),
+        so that, after a restart, their results are still recognised."""
         with self.lock:
-            self.record.leases.setdefault(job_id, {})[lease_id] = worker_id
+            for job_id, lease_id, worker_id in leases:
+                self.record.leases.setdefault(job_id, {})[lease_id] = worker_id
             self.journal.append(
-                {"event": "leased", "job_id": job_id, "lease_id": lease_id, "worker_id": worker_id}
+                *(
+                    {"event": "leased", "job_id": j, "lease_id": lease, "worker_id": w}
+                    for j, lease, w in leases
+                )
             )
 
     def submitted(self, job_id: str, z: NDArray[np.float64], iteration: int) -> None:

@@ -27,7 +27,7 @@ import json
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -401,7 +401,7 @@ class Study:
         """Record a finished job (idempotent by job id; durable before it returns)."""
         self.record_results([result])
 
-    def record_results(self, results: list[EvaluationResult]) -> None:
+    def record_results(self, results: Sequence[EvaluationResult]) -> None:
         """Record finished jobs that arrived together with one journal fsync (group
         commit; idempotent by job id; durable before it returns)."""
         rows = [self._doe_row(result) for result in results]

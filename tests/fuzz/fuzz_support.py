@@ -52,7 +52,7 @@ def target() -> Iterator[Target]:
     router = open_session(router_transport((endpoint,)))
     recorded: list[EvaluationResult] = []
     dispatcher = Dispatcher(
-        router, KEYS.study, record=recorded.append, config=DispatcherConfig(hold_s=0.0)
+        router, KEYS.study, record=recorded.extend, config=DispatcherConfig(hold_s=0.0)
     )
     for i in range(3):  # not the z of the fuzzed results: none of them can be accepted
         dispatcher.submit(f"j{i}", [9.0] * 6)

@@ -133,7 +133,7 @@ def serve() -> Iterator[ServeFn]:
         session = open_session(make(endpoint))
         recorded: list[EvaluationResult] = []
         dispatcher = Dispatcher(
-            session, STUDY, record=recorded.append, config=DispatcherConfig(hold_s=0.3)
+            session, STUDY, record=recorded.extend, config=DispatcherConfig(hold_s=0.3)
         )
         for i in range(jobs):
             dispatcher.submit(f"j{i}", [i + 1.0, 0, 0, 0, 0, 0])

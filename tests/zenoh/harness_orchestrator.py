@@ -5,6 +5,13 @@ Prints ``READY`` on stdout once serving, submits ``--jobs`` jobs per study throu
 more (for late results), then writes a JSON summary to ``--out``.
 Job i of study s has z = (i + 1, s, 0, 0, 0, 0); ``--bad`` makes job 0 raise
 in the fake adapter (z0 = -1).
+
+``--journal PATH`` makes each ``record`` call one journal append (one fsync, one
+``batch`` number on its lines) of the results it is given; ``--record-delay S``
+sleeps S before each append (a slow disk: results arriving meanwhile wait for the
+next call); ``--kill-after-records K`` SIGKILLs the process right after the K-th
+append, before any of its results is acknowledged; ``--skip-journaled`` leaves
+out the jobs whose results the journal already holds (a restart).
 """
 
 from __future__ import annotations
@@ -12,15 +19,20 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
+import signal
 import sys
 import time
 from collections import Counter
+from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import numpy as np
 
 from altraj.common.session import open_session, router_transport
 from altraj.orchestrator.dispatcher import Dispatcher, DispatcherConfig
 from altraj.orchestrator.evaluator import EvaluationResult
+from altraj.orchestrator.journal import Journal, read_journal
 from altraj.orchestrator.zenoh_evaluator import ZenohEvaluator
 
 
@@ -36,6 +48,10 @@ def main() -> int:
     p.add_argument("--linger", type=float, default=0.0)
     p.add_argument("--timeout", type=float, default=30.0)
     p.add_argument("--bad", action="store_true")
+    p.add_argument("--journal", type=Path)
+    p.add_argument("--record-delay", type=float, default=0.0)
+    p.add_argument("--kill-after-records", type=int, default=0)
+    p.add_argument("--skip-journaled", action="store_true")
     p.add_argument("--out", required=True)
     args = p.parse_args()
     logging.basicConfig(level=logging.INFO, stream=sys.stderr)
@@ -47,14 +63,42 @@ def main() -> int:
     )
     session = open_session(router_transport((args.listen,)))
     recorded: dict[str, list[EvaluationResult]] = {s: [] for s in args.study}
+    journaled = set()
+    if args.skip_journaled and args.journal is not None and args.journal.exists():
+        journaled = {(e["study"], e["job_id"]) for e in read_journal(args.journal)}
+    journal = None if args.journal is None else Journal(args.journal)
+    batches: dict[str, list[int]] = {s: [] for s in args.study}  # results per record call
+    appends = [0]
+
+    def recorder(study: str) -> Callable[[Sequence[EvaluationResult]], None]:
+        def record(results: Sequence[EvaluationResult]) -> None:
+            if journal is not None:
+                time.sleep(args.record_delay)
+                appends[0] += 1
+                batch = appends[0]
+                journal.append(
+                    *(
+                        {"event": "finished", "study": study, "job_id": r.job_id, "batch": batch}
+                        for r in results
+                    )
+                )
+                if batch == args.kill_after_records:  # journaled, not acknowledged
+                    os.kill(os.getpid(), signal.SIGKILL)
+            batches[study].append(len(results))
+            recorded[study].extend(results)
+
+        return record
+
     evaluators = {
-        s: ZenohEvaluator(Dispatcher(session, s, record=recorded[s].append, config=config))
+        s: ZenohEvaluator(Dispatcher(session, s, record=recorder(s), config=config))
         for s in args.study
     }
     returned: dict[str, list[EvaluationResult]] = {s: [] for s in args.study}
     try:
         for k, ev in enumerate(evaluators.values()):
             for i in range(args.jobs):
+                if (ev.dispatcher.keys.study, f"j{i}") in journaled:
+                    continue
                 z0 = -1.0 if (args.bad and i == 0) else i + 1.0
                 ev.submit(f"j{i}", np.array([z0, k, 0, 0, 0, 0], dtype=float))
             ev.dispatcher.start()
@@ -71,6 +115,7 @@ def main() -> int:
                 "pending": ev.pending(),
                 "status": ev.dispatcher.snapshot().model_dump(),
                 "rejections": [vars(r) for r in ev.dispatcher.rejections],
+                "record_batches": batches[study],
             }
             for study, ev in evaluators.items()
         }

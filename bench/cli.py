@@ -21,6 +21,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
         "trajectory band: coverage, band vs stagnation stop",
     ),
     "load": ("altraj.bench.load", "64 workers x 10,000 short jobs on loopback"),
+    "startup": ("altraj.bench.startup", "time from launching altraj study to its first iteration"),
 }
 
 

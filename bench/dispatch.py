@@ -389,7 +389,11 @@ def _full_batch(dispatcher: Any, recorder: _Recorder, prefix: str, jobs: int) ->
         dispatcher.submit(f"{prefix}-{i}", (float(i), 0.0, 0.0, 0.0, 0.0, 0.0))
     recorder.wait(BATCH_TIMEOUT_S)
     wall = time.perf_counter() - start
-    if len(dispatcher.take_results()) != jobs:  # every recorded result is also returned
+    returned = 0  # every recorded result is also returned (just after its record call)
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while returned < jobs and time.monotonic() < deadline:
+        returned += len(dispatcher.take_results(timeout=1.0))
+    if returned != jobs or dispatcher.take_results():
         raise RuntimeError("the dispatcher returned a different number of results")
     return wall
 

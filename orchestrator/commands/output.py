@@ -23,11 +23,10 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from altraj.orchestrator.study import StudySummary
-
 if TYPE_CHECKING:
     from altraj.orchestrator.config import StudyConfig
     from altraj.orchestrator.store import TrajectoryArrays
+    from altraj.orchestrator.study import StudySummary  # the loop imports scipy (~0.5 s)
 
 WIDTH = 100  # columns of every progress line
 BAR = 12  # characters of the progress bar

@@ -48,6 +48,7 @@ The caller opens and closes the session.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import queue
 import secrets
@@ -232,7 +233,7 @@ class Dispatcher:
         self._paused = False
         self._stopping = False
         self._counters = _Counters()
-        self._progress_seq = 0
+        self._progress_seq = itertools.count()  # next() is atomic under the GIL: no lock
         self.rejections: deque[Rejection] = deque(maxlen=1000)
         self._declared: list[Any] = []
         self._publisher: zenoh.Publisher | None = None
@@ -402,9 +403,7 @@ class Dispatcher:
 
     def publish_progress(self, event: Mapping[str, Any]) -> None:
         """Publish ``{"event": name, **data}`` on the progress key (loss tolerated)."""
-        with self._lock:
-            seq = self._progress_seq
-            self._progress_seq += 1
+        seq = next(self._progress_seq)
         publisher = self._publisher
         if publisher is None or self._closed or not self._listened:
             return  # nobody listens: the event is lost, as pub/sub allows

@@ -88,6 +88,7 @@ from altraj.orchestrator.store import (
 )
 
 GRID_POINTS = 201  # common time grid of the stagnation rule
+GROUP_COMMIT_S = 0.05  # sync collection: results back within this share one fsync [s]
 TRIM_SWEEP = 5  # elevator settings offered for infill where the surrogate cannot trim
 
 ProgressSink = Callable[[dict[str, Any]], None]
@@ -471,12 +472,24 @@ class Study:
         return f"computed by adapter {result.adapter!r}, the study declares {self.adapter!r}"
 
     def _collect_all(self) -> None:
-        """Wait until every submitted job has returned (the synchronous iteration)."""
-        while self.evaluator.pending():
-            self._check_abort()
-            if self._stopped_with_nothing_running():
-                raise _StopNow
-            self.record_results(self.evaluator.results(timeout=0.2))
+        """Wait until every submitted job has returned (the synchronous iteration). The
+        results that come back within ``GROUP_COMMIT_S`` of each other are recorded
+        together (one journal fsync; an in-process evaluator returns one at a time):
+        nothing is decided before all are in, so the design is the same."""
+        batch: list[EvaluationResult] = []
+        opened = time.monotonic()
+        try:
+            while self.evaluator.pending():
+                self._check_abort()
+                if self._stopped_with_nothing_running():
+                    raise _StopNow
+                batch += self.evaluator.results(timeout=0.2)
+                if time.monotonic() - opened >= GROUP_COMMIT_S:
+                    done, batch = batch, []
+                    self.record_results(done)
+                    opened = time.monotonic()
+        finally:
+            self.record_results(batch)
         self._check_abort()
 
     # -- the steps ----------------------------------------------------------------------

@@ -278,3 +278,25 @@ def test_sync_multi_point_iterations_fill_the_requested_number_of_workers(refere
     z = np.array([r.z for r in study.record.doe])
     assert len(np.unique(z.round(12), axis=0)) == len(z)
     assert summary.error_vs_reference["alt_mean_pct"] < 1.0
+
+
+def test_sync_collection_journals_results_together_in_the_same_design(tmp_path):
+    """The initial DoE's in-process results (one a call) share journal fsyncs: fewer
+    finishing appends than results; the DoE is the design, in order, all recorded."""
+    cfg = config(stop={"budget": 20})
+    store = StudyStore.create(tmp_path / "s.h5", new_record(cfg))
+    appends: list[int] = []
+    append = store.journal.append
+
+    def counting(*events):
+        appends.append(sum(e["event"] == "finished" for e in events))
+        append(*events)
+
+    store.journal.append = counting
+    Study(cfg, LocalEvaluator(evaluate_point), store=store).run()
+    store.close()
+    finished = [n for n in appends if n]
+    assert sum(finished) == 20 and len(finished) < 20, finished
+    doe = sorted(load_study(tmp_path / "s.h5").doe, key=lambda r: r.job_id)
+    design = adapted_lhs(20, cfg.prior, cfg.domain.to_domain(), cfg.infill.seed)
+    np.testing.assert_allclose(np.array([r.z for r in doe]), design)

@@ -28,7 +28,6 @@ from itertools import pairwise
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import brentq
 
 from altraj.common.domain import IDX_ALPHA, IDX_CM, IDX_DELTA, IDX_H, IDX_MACH
 from altraj.orchestrator.core.aero import AeroProvider
@@ -193,6 +192,8 @@ class ElevatorTrim:
             bracket = ev.bracket(near)
             if bracket is None:
                 raise TrimError(t, ev.z[0], (self.lo, self.hi), cm_ends)
+        from scipy.optimize import brentq  # ~0.4 s to import: only when the safeguard runs
+
         root = float(brentq(ev.pitching_moment, *bracket, xtol=self.tol))
         slope = ev.slope_near(root)
         return root, (slope if _usable(slope) else state.slope_per_deg)

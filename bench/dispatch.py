@@ -36,6 +36,7 @@ import signal
 import statistics
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -43,6 +44,7 @@ from concurrent.futures import ProcessPoolExecutor, wait
 from contextlib import contextmanager
 from functools import partial
 from multiprocessing import get_context
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -105,6 +107,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--repeats", type=int, default=3, help="timed batches per measurement (median reported)"
     )
+    parser.add_argument(
+        "--journal",
+        action="store_true",
+        help="the full protocol journals its results and leases (fsync'd, a temporary "
+        "file), as the service's store does",
+    )
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
 
 
@@ -132,7 +140,9 @@ def run(args: argparse.Namespace) -> int:
     if min(counts) < 1:
         raise UserError("--jobs, --workers, --sleep-jobs, --threads and --repeats must be >= 1")
     out: dict[str, Any] = {"machine": machine(), "jobs": args.jobs, "workers": args.workers}
-    noop_rows = _child_phase("noop", args.workers, args.jobs, repeats=args.repeats)
+    noop_rows = _child_phase(
+        "noop", args.workers, args.jobs, repeats=args.repeats, journal=args.journal
+    )
     out["full_over_raw"] = noop_rows.pop("full_over_raw")
     for name, row in noop_rows.items():
         _say(f"{name:5s} {row['us_per_job']:8.1f} µs/job  {row['jobs_per_s']:8.0f} jobs/s")
@@ -168,7 +178,14 @@ def _rate(jobs: int, walls: list[float], **extra: Any) -> dict[str, Any]:
 
 
 def _child_phase(
-    phase: str, workers: int, jobs: int, *, cost: float = 0.0, threads: int = 1, repeats: int = 1
+    phase: str,
+    workers: int,
+    jobs: int,
+    *,
+    cost: float = 0.0,
+    threads: int = 1,
+    repeats: int = 1,
+    journal: bool = False,
 ) -> dict[str, Any]:
     """Run one Zenoh measurement in a child process; returns its JSON row."""
     cmd = python_command(
@@ -186,6 +203,7 @@ def _child_phase(
         str(threads),
         "--repeats",
         str(repeats),
+        *(["--journal"] if journal else []),
     )
     done = subprocess.run(cmd, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, check=False)
     if done.returncode != 0:
@@ -247,17 +265,24 @@ def _router(commands: Callable[[str], list[list[str]]]) -> Iterator[Any]:
 
 
 @contextmanager
-def _serving(session: Any, workers: int) -> Iterator[tuple[Any, _Recorder]]:
+def _serving(session: Any, workers: int, journal: bool) -> Iterator[tuple[Any, _Recorder]]:
     """A dispatcher of the bench study on ``session``, once ``workers`` workers are live
-    and warmed up; it yields (dispatcher, recorder)."""
+    and warmed up; it yields (dispatcher, recorder). ``journal``: results and leases
+    go to an fsync'd journal in a temporary directory."""
     from altraj.orchestrator.dispatcher import Dispatcher, DispatcherConfig
+    from altraj.orchestrator.journal import Journal
 
-    recorder = _Recorder()
     config = DispatcherConfig(lease_s=60.0)
-    with Dispatcher(session, STUDY, record=recorder.record, config=config) as dispatcher:
-        _wait_until(lambda: len(dispatcher.snapshot().workers) >= workers, "workers")
-        _full_batch(dispatcher, recorder, "warm", workers * WARMUP_PER_WORKER)
-        yield dispatcher, recorder
+    with tempfile.TemporaryDirectory(prefix="altraj-bench-") as tmp:
+        recorder = _Recorder(Journal(Path(tmp) / "journal") if journal else None)
+        on_lease = recorder.leased if journal else None
+        with Dispatcher(
+            session, STUDY, record=recorder.record, config=config, on_lease=on_lease
+        ) as dispatcher:
+            _wait_until(lambda: len(dispatcher.snapshot().workers) >= workers, "workers")
+            _full_batch(dispatcher, recorder, "warm", workers * WARMUP_PER_WORKER)
+            yield dispatcher, recorder
+        recorder.close()
     if any(r.y is None or tuple(r.y) != NOOP_Y for r in recorder.results):
         raise RuntimeError("a no-op job came back wrong")
 
@@ -271,18 +296,22 @@ def _full_row(jobs: int, walls: list[float], dispatcher: Any, recorder: _Recorde
         recorded=len(recorder.results),
         requeued=status.requeued,
         rejected=status.rejected,
+        fsyncs_per_job=recorder.appends / max(1, len(recorder.results)),
     )
 
 
-def _phase_full(workers: int, jobs: int, cost: float, threads: int, repeats: int) -> dict[str, Any]:
+def _phase_full(
+    workers: int, jobs: int, cost: float, threads: int, repeats: int, journal: bool
+) -> dict[str, Any]:
     """The altraj dispatcher in an embedded router with ``workers`` workers."""
     commands = partial(_full_worker_commands, workers, cost=cost, threads=threads)
-    with _router(commands) as session, _serving(session, workers) as (dispatcher, recorder):
+    with _router(commands) as session, _serving(session, workers, journal) as serving:
+        dispatcher, recorder = serving
         walls = [_full_batch(dispatcher, recorder, f"job{r}", jobs) for r in range(repeats)]
         return _full_row(jobs, walls, dispatcher, recorder)
 
 
-def _phase_noop(workers: int, jobs: int, repeats: int) -> dict[str, Any]:
+def _phase_noop(workers: int, jobs: int, repeats: int, journal: bool) -> dict[str, Any]:
     """Pool, raw queue and full protocol on no-op jobs, in interleaved rounds (each
     round times one batch of each), so that all three see the same machine load."""
     from altraj.bench.zenoh_raw import RawQueue
@@ -299,7 +328,7 @@ def _phase_noop(workers: int, jobs: int, repeats: int) -> dict[str, Any]:
         _pool_batch(pool, points[: workers * WARMUP_PER_WORKER])  # children up before zenoh
         with _router(commands) as session:
             raw = RawQueue(session, key)
-            with _serving(session, workers) as (dispatcher, recorder):
+            with _serving(session, workers, journal) as (dispatcher, recorder):
                 raw.run_batch(workers * WARMUP_PER_WORKER, timeout_s=START_TIMEOUT_S)
                 for r in range(repeats):
                     walls["pool"].append(_pool_batch(pool, points))
@@ -355,17 +384,23 @@ def _full_worker_commands(
 
 
 class _Recorder:
-    """The dispatcher's ``record``: keeps the results and wakes the waiter once a
-    batch is complete (like the raw queue, not once per result)."""
+    """The dispatcher's ``record``: keeps the results (journaled first when it has a
+    journal: one append, one fsync, a call) and wakes the waiter once a batch is
+    complete (like the raw queue, not once per result)."""
 
-    def __init__(self) -> None:
+    def __init__(self, journal: Any = None) -> None:
+        self.journal = journal
+        self.appends = 0  # journal appends (fsyncs) of results and leases
         self.results: list[Any] = []
         self._lock = threading.Lock()
         self._target = 0
         self._reached = threading.Event()
 
     def record(self, results: Any) -> None:
+        if self.journal is not None:
+            self.journal.append(*({"event": "finished", "job_id": r.job_id} for r in results))
         with self._lock:
+            self.appends += self.journal is not None
             self.results.extend(results)
             if len(self.results) >= self._target:
                 self._reached.set()
@@ -375,6 +410,18 @@ class _Recorder:
         with self._lock:
             self._target = len(self.results) + more
             self._reached.clear()
+
+    def leased(self, leases: Any) -> None:
+        """The dispatcher's ``on_lease``: one journal append for the leases given together."""
+        self.journal.append(
+            *({"event": "leased", "job_id": j, "lease_id": t, "worker_id": w} for j, t, w in leases)
+        )
+        with self._lock:
+            self.appends += 1
+
+    def close(self) -> None:
+        if self.journal is not None:
+            self.journal.close()
 
     def wait(self, timeout_s: float) -> None:
         if not self._reached.wait(timeout_s):
@@ -444,9 +491,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.phase == "host":
         return _phase_host(args.connect, args.workers, args.cost, args.prefix, args.max_s)
     if args.phase == "noop":
-        row = _phase_noop(args.workers, args.jobs, args.repeats)
+        row = _phase_noop(args.workers, args.jobs, args.repeats, args.journal)
     else:
-        row = _phase_full(args.workers, args.jobs, args.cost, args.threads, args.repeats)
+        row = _phase_full(
+            args.workers, args.jobs, args.cost, args.threads, args.repeats, args.journal
+        )
     sys.stdout.write(json.dumps(row) + "\n")
     return 0
 

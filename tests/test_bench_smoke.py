@@ -1,4 +1,4 @@
-"""Smoke tests of ``altraj bench model|decision|robustness`` at minimal sizes.
+"""Smoke tests of ``altraj bench model|decision|robustness|startup`` at minimal sizes.
 
 They check that each benchmark runs end to end and writes valid output, not the
 figures themselves (those are measured at full size, see docs/benchmarks.md).
@@ -160,3 +160,12 @@ def test_time_to_accuracy_is_when_the_error_stays_below_the_level() -> None:
     history = [(11.0, 1.0), (12.0, 0.05), (13.0, 0.2), (14.0, 0.05), (15.0, 0.005)]
     assert time_to_accuracy(history, 10.0) == {"0.1": 4.0, "0.01": 5.0}
     assert time_to_accuracy(history[:3], 10.0) == {"0.1": None, "0.01": None}
+
+
+def test_startup_bench_json(capsys: pytest.CaptureFixture[str]) -> None:
+    doc = _json_stdout(capsys, ["bench", "startup", "--repeats", "1", "--budget", "21", "--json"])
+    for key in ("first_iteration_s", "import_s", "help_s"):
+        assert len(doc["rounds"][key]) == 1 and 0 < doc[key] < 300
+    assert doc["import_s"] < doc["first_iteration_s"]  # the launch imports the loop, then works
+    assert "numpy" in doc["heavy_imports_ms"]
+    assert main(["bench", "startup", "--repeats", "0"]) == 2

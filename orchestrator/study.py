@@ -27,7 +27,7 @@ import json
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -88,6 +88,7 @@ from altraj.orchestrator.store import (
 )
 
 GRID_POINTS = 201  # common time grid of the stagnation rule
+GROUP_COMMIT_S = 0.05  # sync collection: results back within this share one fsync [s]
 TRIM_SWEEP = 5  # elevator settings offered for infill where the surrogate cannot trim
 
 ProgressSink = Callable[[dict[str, Any]], None]
@@ -401,7 +402,7 @@ class Study:
         """Record a finished job (idempotent by job id; durable before it returns)."""
         self.record_results([result])
 
-    def record_results(self, results: list[EvaluationResult]) -> None:
+    def record_results(self, results: Sequence[EvaluationResult]) -> None:
         """Record finished jobs that arrived together with one journal fsync (group
         commit; idempotent by job id; durable before it returns)."""
         rows = [self._doe_row(result) for result in results]
@@ -471,12 +472,24 @@ class Study:
         return f"computed by adapter {result.adapter!r}, the study declares {self.adapter!r}"
 
     def _collect_all(self) -> None:
-        """Wait until every submitted job has returned (the synchronous iteration)."""
-        while self.evaluator.pending():
-            self._check_abort()
-            if self._stopped_with_nothing_running():
-                raise _StopNow
-            self.record_results(self.evaluator.results(timeout=0.2))
+        """Wait until every submitted job has returned (the synchronous iteration). The
+        results that come back within ``GROUP_COMMIT_S`` of each other are recorded
+        together (one journal fsync; an in-process evaluator returns one at a time):
+        nothing is decided before all are in, so the design is the same."""
+        batch: list[EvaluationResult] = []
+        opened = time.monotonic()
+        try:
+            while self.evaluator.pending():
+                self._check_abort()
+                if self._stopped_with_nothing_running():
+                    raise _StopNow
+                batch += self.evaluator.results(timeout=0.2)
+                if time.monotonic() - opened >= GROUP_COMMIT_S:
+                    done, batch = batch, []
+                    self.record_results(done)
+                    opened = time.monotonic()
+        finally:
+            self.record_results(batch)
         self._check_abort()
 
     # -- the steps ----------------------------------------------------------------------

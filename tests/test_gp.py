@@ -110,6 +110,27 @@ def test_mean_and_variance_match_sklearn(kernel: str) -> None:
         np.testing.assert_allclose(var[:, j], sk_var, rtol=1e-8, err_msg=Y_NAMES[j])
 
 
+@pytest.mark.parametrize("kernel", KERNEL_NAMES)
+def test_one_output_moments_match_sklearn_and_the_bank(kernel: str) -> None:
+    """predict_output_moments: the mean and the full latent covariance of one GP, against
+    scikit-learn's return_cov (its WhiteKernel noise on the diagonal taken off) and the
+    bank's own four-output paths."""
+    bank = conditioned_bank(40, kernel)
+    z, y = training_set(40)
+    zq = DOMAIN.from_unit(np.random.default_rng(5).uniform(size=(12, N_Z)))
+    all_cov = bank.predict_covariance(zq)
+    for j in range(N_Y):
+        mean, cov = bank.predict_output_moments(zq, j)
+        theta = bank.theta[j]
+        gp = sklearn_gp(kernel, theta, DOMAIN.to_unit(z), y[:, j])
+        sk_mean, sk_cov = gp.predict(DOMAIN.to_unit(zq), return_cov=True)
+        sk_cov -= np.exp(theta[N_Z + 1]) * y[:, j].std() ** 2 * np.eye(len(zq))
+        np.testing.assert_allclose(mean, sk_mean, rtol=1e-8, err_msg=Y_NAMES[j])
+        scale = np.max(np.abs(sk_cov))
+        np.testing.assert_allclose(cov, sk_cov, rtol=1e-6, atol=1e-8 * scale, err_msg=Y_NAMES[j])
+        np.testing.assert_allclose(cov, all_cov[j], rtol=1e-12, atol=1e-14 * scale)
+
+
 @PROPERTY
 @given(
     kernel=st.sampled_from(KERNEL_NAMES),

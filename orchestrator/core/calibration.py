@@ -176,11 +176,12 @@ def mixture_covariance(bank: GPBank, mixture: HyperparameterMixture | None, z: A
     out = np.zeros((N_Y, len(z), len(z)))
     weights = np.where(mixture.weights >= NEGLIGIBLE_WEIGHT, mixture.weights, 0.0)
     weights /= weights.sum(axis=0)
-    for b, w in zip(mixture.banks, weights, strict=True):
-        if not w.any():
-            continue
-        d = b.predict_mean(z) - mean
-        out += w[:, None, None] * (b.predict_covariance(z) + np.einsum("aj,bj->jab", d, d))
+    for j in range(N_Y):  # per output: a draw's GP j only where its weight for j counts
+        for b, w in zip(mixture.banks, weights[:, j], strict=True):
+            if w > 0.0:
+                mu, C = b.predict_output_moments(z, j)
+                d = mu - mean[:, j]
+                out[j] += w * (C + np.outer(d, d))
     return out
 
 

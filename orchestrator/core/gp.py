@@ -826,6 +826,22 @@ class GPBank:
         return out
 
     @_blas_policy
+    def predict_output_moments(self, z: Array, j: int) -> tuple[Array, Array]:
+        """Posterior mean (m,) and latent covariance (m, m) of GP ``j`` alone at the rows
+        of z (m, 6), original units: column j of :meth:`predict_mean` and
+        :meth:`predict_covariance`'s j-th matrix, sharing one cross-kernel k(z, X)
+        (R&W eqs. 2.25 and 2.24). For mixtures whose draws weigh per output."""
+        post = self._state()
+        u = self.domain.to_unit(np.atleast_2d(z))
+        cross = self._pair_profile(post, u, post.x, j)  # (m, n)
+        mean = post.y_mean[j] + cross @ post.coef[:, j]
+        V = solve_triangular(
+            post.factors[j].chol, post.signal[j] * cross.T, lower=True, check_finite=False
+        )
+        cov = post.signal[j] * self._pair_profile(post, u, u, j) - V.T @ V
+        return mean, cov * post.y_std[j] ** 2
+
+    @_blas_policy
     def conditioned_variance(self, z_query: Array, z_extra: Array) -> Array:
         """Variances (m, 4) at z_query (m, 6) if z_extra (k, 6) joined the training set.
 

@@ -35,13 +35,13 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from threadpoolctl import threadpool_limits
 
 from altraj.common.domain import N_Y, N_Z, Y_NAMES, Z_NAMES
 from altraj.orchestrator.core.gp import (
     IDX_LOG_NOISE,
     N_THETA,
     GPBank,
+    blas_policy,
     log_marginal_likelihood,
     squared_differences,
 )
@@ -112,7 +112,7 @@ def hyperparameter_mixture(
     """``n_draws`` draws from the widened Laplace proposal of each GP of the fitted
     ``bank``, weighted by likelihood / proposal density (module docstring); (z, y) its
     training set, original units. BLAS is held to one thread (as the bank's fits)."""
-    with threadpool_limits(limits=1, user_api="blas"):
+    with blas_policy():
         return _mixture(bank, z, y, n_draws, rng)
 
 

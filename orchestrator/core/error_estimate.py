@@ -41,12 +41,11 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from functools import cache, lru_cache
+from functools import lru_cache
 from itertools import pairwise
 
 import numpy as np
 from numpy.typing import NDArray
-from threadpoolctl import ThreadpoolController
 
 from altraj.common.atmosphere import atmosphere as standard_atmosphere
 from altraj.common.domain import IDX_CD, IDX_CL, IDX_CM, IDX_DELTA, IDX_MDOT, N_Y
@@ -61,7 +60,7 @@ from altraj.orchestrator.core.dynamics import (
     Atmosphere,
     TrimmedDynamics,
 )
-from altraj.orchestrator.core.gp import GPBank
+from altraj.orchestrator.core.gp import GPBank, blas_policy
 from altraj.orchestrator.core.integration_error import discretisation_error, rank_one_covariance
 from altraj.orchestrator.core.trajectory import Trajectory
 
@@ -98,12 +97,6 @@ class Linearisation:
     sensitivity: Array
     rows: Array
     values: Array
-
-
-@cache
-def _blas_threads() -> ThreadpoolController:
-    """One controller per process: building one scans the loaded libraries (~2 ms)."""
-    return ThreadpoolController()
 
 
 def _nodes(t: Array, spacing: float) -> Array:
@@ -300,7 +293,7 @@ class ErrorEstimate:
             return self._quantiles[key].copy()
         normals = _standard_normals(seed, draws, len(self.t))
         out = np.empty(len(ESTIMATED))
-        with _blas_threads().limit(limits=1, user_api="blas"):
+        with blas_policy():
             for q in range(len(ESTIMATED)):
                 w, V = np.linalg.eigh(self.covariance[q])
                 root = V * np.sqrt(np.maximum(w, 0.0))  # dq = u @ root.T, u ~ N(0, I)
@@ -359,5 +352,5 @@ def surrogate_error(
     own integration error (:mod:`altraj.orchestrator.core.integration_error`)."""
     lin = linearise(config, bank, trajectory, bank.output_scale)
     b = discretisation_error(config, bank, lin.t, lin.values)
-    with _blas_threads().limit(limits=1, user_api="blas"):
+    with blas_policy():
         return estimate_error(lin, mixture_covariance(bank, mixture, lin.z), b)

@@ -322,7 +322,14 @@ def _maximise_lml(
 
 @cache
 def _blas_threads() -> ThreadpoolController:
+    """One controller per process: building one scans the loaded libraries (~2-4 ms)."""
     return ThreadpoolController()
+
+
+def blas_policy() -> Any:
+    """Context manager holding BLAS to :data:`BLAS_THREADS` (restored on exit): the one
+    thread policy of every GP computation, for callers outside the bank's methods."""
+    return _blas_threads().limit(limits=BLAS_THREADS, user_api="blas")
 
 
 BLAS_THREADS = 1
@@ -341,7 +348,7 @@ def _blas_policy(method: _Method) -> _Method:
 
     @wraps(method)
     def limited(*args: Any, **kwargs: Any) -> Any:
-        with _blas_threads().limit(limits=BLAS_THREADS, user_api="blas"):
+        with blas_policy():
             return method(*args, **kwargs)
 
     return cast(_Method, limited)

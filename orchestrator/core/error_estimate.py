@@ -41,12 +41,11 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from functools import cache, lru_cache
+from functools import lru_cache
 from itertools import pairwise
 
 import numpy as np
 from numpy.typing import NDArray
-from threadpoolctl import ThreadpoolController
 
 from altraj.common.atmosphere import atmosphere as standard_atmosphere
 from altraj.common.domain import IDX_CD, IDX_CL, IDX_CM, IDX_DELTA, IDX_MDOT, N_Y
@@ -61,7 +60,8 @@ from altraj.orchestrator.core.dynamics import (
     Atmosphere,
     TrimmedDynamics,
 )
-from altraj.orchestrator.core.gp import GPBank
+from altraj.orchestrator.core.gp import GPBank, blas_policy
+from altraj.orchestrator.core.integration_error import discretisation_error, rank_one_covariance
 from altraj.orchestrator.core.trajectory import Trajectory
 
 Array = NDArray[np.float64]
@@ -97,12 +97,6 @@ class Linearisation:
     sensitivity: Array
     rows: Array
     values: Array
-
-
-@cache
-def _blas_threads() -> ThreadpoolController:
-    """One controller per process: building one scans the loaded libraries (~2 ms)."""
-    return ThreadpoolController()
 
 
 def _nodes(t: Array, spacing: float) -> Array:
@@ -256,12 +250,15 @@ class ErrorEstimate:
     """The linearised error of h [m] and Mach [-] at the nodes of ``linearisation``.
 
     ``output_covariance`` (4, N, N) is the surrogate outputs' error covariance at the
-    node inputs (original units squared), ``covariance`` (2, N, N) that of h and Mach.
+    node inputs (original units squared), ``covariance`` (2, N, N) that of h and Mach,
+    ``discretisation`` (N, 2) the mean trajectory's own integration error in h and Mach
+    when it is part of ``covariance`` (:mod:`~altraj.orchestrator.core.integration_error`).
     """
 
     linearisation: Linearisation
     output_covariance: Array
     covariance: Array
+    discretisation: Array | None = None
     _quantiles: dict[tuple[float, int, int], Array] = dataclasses.field(
         default_factory=dict, repr=False, compare=False
     )
@@ -296,7 +293,7 @@ class ErrorEstimate:
             return self._quantiles[key].copy()
         normals = _standard_normals(seed, draws, len(self.t))
         out = np.empty(len(ESTIMATED))
-        with _blas_threads().limit(limits=1, user_api="blas"):
+        with blas_policy():
             for q in range(len(ESTIMATED)):
                 w, V = np.linalg.eigh(self.covariance[q])
                 root = V * np.sqrt(np.maximum(w, 0.0))  # dq = u @ root.T, u ~ N(0, I)
@@ -331,10 +328,16 @@ def propagate_covariance(lin: Linearisation, output_covariance: Array) -> Array:
     return 0.5 * (cov + np.swapaxes(cov, 1, 2))
 
 
-def estimate_error(lin: Linearisation, output_covariance: Array) -> ErrorEstimate:
+def estimate_error(
+    lin: Linearisation, output_covariance: Array, discretisation: Array | None = None
+) -> ErrorEstimate:
     """Combine sensitivities with the output errors' covariance (4, N, N) at the nodes
-    (original units squared; calibrated by the caller)."""
-    return ErrorEstimate(lin, output_covariance, propagate_covariance(lin, output_covariance))
+    (original units squared; calibrated by the caller), plus the rank-one covariance of
+    the trajectory's integration error ``discretisation`` (N, 2) when given."""
+    covariance = propagate_covariance(lin, output_covariance)
+    if discretisation is not None:
+        covariance = covariance + rank_one_covariance(discretisation)
+    return ErrorEstimate(lin, output_covariance, covariance, discretisation)
 
 
 def surrogate_error(
@@ -345,7 +348,9 @@ def surrogate_error(
 ) -> ErrorEstimate:
     """The error estimate of the mean ``trajectory`` flown on ``bank``: sensitivities on
     the bank's means, output covariance of the hyperparameter ``mixture``
-    (:mod:`altraj.orchestrator.core.calibration`; None: plug-in)."""
+    (:mod:`altraj.orchestrator.core.calibration`; None: plug-in), and the trajectory's
+    own integration error (:mod:`altraj.orchestrator.core.integration_error`)."""
     lin = linearise(config, bank, trajectory, bank.output_scale)
-    with _blas_threads().limit(limits=1, user_api="blas"):
-        return estimate_error(lin, mixture_covariance(bank, mixture, lin.z))
+    b = discretisation_error(config, bank, lin.t, lin.values)
+    with blas_policy():
+        return estimate_error(lin, mixture_covariance(bank, mixture, lin.z), b)

@@ -322,7 +322,14 @@ def _maximise_lml(
 
 @cache
 def _blas_threads() -> ThreadpoolController:
+    """One controller per process: building one scans the loaded libraries (~2-4 ms)."""
     return ThreadpoolController()
+
+
+def blas_policy() -> Any:
+    """Context manager holding BLAS to :data:`BLAS_THREADS` (restored on exit): the one
+    thread policy of every GP computation, for callers outside the bank's methods."""
+    return _blas_threads().limit(limits=BLAS_THREADS, user_api="blas")
 
 
 BLAS_THREADS = 1
@@ -341,7 +348,7 @@ def _blas_policy(method: _Method) -> _Method:
 
     @wraps(method)
     def limited(*args: Any, **kwargs: Any) -> Any:
-        with _blas_threads().limit(limits=BLAS_THREADS, user_api="blas"):
+        with blas_policy():
             return method(*args, **kwargs)
 
     return cast(_Method, limited)
@@ -824,6 +831,22 @@ class GPBank:
             out[j] = post.signal[j] * self._pair_profile(post, u, u, j) - V.T @ V
             out[j] *= post.y_std[j] ** 2
         return out
+
+    @_blas_policy
+    def predict_output_moments(self, z: Array, j: int) -> tuple[Array, Array]:
+        """Posterior mean (m,) and latent covariance (m, m) of GP ``j`` alone at the rows
+        of z (m, 6), original units: column j of :meth:`predict_mean` and
+        :meth:`predict_covariance`'s j-th matrix, sharing one cross-kernel k(z, X)
+        (R&W eqs. 2.25 and 2.24). For mixtures whose draws weigh per output."""
+        post = self._state()
+        u = self.domain.to_unit(np.atleast_2d(z))
+        cross = self._pair_profile(post, u, post.x, j)  # (m, n)
+        mean = post.y_mean[j] + cross @ post.coef[:, j]
+        V = solve_triangular(
+            post.factors[j].chol, post.signal[j] * cross.T, lower=True, check_finite=False
+        )
+        cov = post.signal[j] * self._pair_profile(post, u, u, j) - V.T @ V
+        return mean, cov * post.y_std[j] ** 2
 
     @_blas_policy
     def conditioned_variance(self, z_query: Array, z_extra: Array) -> Array:

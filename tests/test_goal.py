@@ -47,6 +47,11 @@ def objective(estimate: ErrorEstimate, covariance: np.ndarray) -> float:
     return float(np.mean(np.einsum("qii->iq", other.covariance) / estimate.values**2) * 2)
 
 
+def on_nodes(cov: np.ndarray) -> np.ndarray:
+    """The joint covariance of nodes and candidates when the candidates are the nodes."""
+    return np.concatenate([np.concatenate([cov, cov], axis=2)] * 2, axis=1)
+
+
 def brute_force_conditioned(cov: np.ndarray, c: int, noise: np.ndarray) -> np.ndarray:
     out = cov.copy()
     for j in range(4):
@@ -62,30 +67,54 @@ def test_goal_picks_the_largest_error_reduction_not_the_largest_variance():
         base - objective(estimate, brute_force_conditioned(estimate.output_covariance, c, noise))
         for c in range(N)
     ]
-    assert np.allclose(error_reduction(estimate, estimate.output_covariance, noise), gains)
-    chosen = goal_selection(estimate, np.ones(N, bool), 1, noise)
+    cov = estimate.output_covariance
+    assert np.allclose(error_reduction(estimate, cov, np.einsum("jii->ji", cov), noise), gains)
+    chosen = goal_selection(estimate, on_nodes(cov), np.ones(N, bool), 1, noise)
     assert chosen == [int(np.argmax(gains))]
     assert chosen[0] != int(np.argmax(variance.max(axis=0)))  # where GP infill would go
     eligible = np.ones(N, bool)
     eligible[chosen] = False
-    assert goal_selection(estimate, eligible, 1, noise)[0] != chosen[0]
+    assert goal_selection(estimate, on_nodes(cov), eligible, 1, noise)[0] != chosen[0]
 
 
 def test_greedy_batch_conditions_on_pending_and_on_its_own_picks():
     estimate, _ = constructed()
     noise = np.full(4, 1e-12)
-    batch = goal_selection(estimate, np.ones(N, bool), 3, noise)
+    cov = estimate.output_covariance
+    batch = goal_selection(estimate, on_nodes(cov), np.ones(N, bool), 3, noise)
     assert len(set(batch)) == 3 and {3, 4, 5} & set(batch)
     # a pending point at node 3 (joint covariance with itself): conditioned on it first
     joint = np.zeros((4, N + 1, N + 1))
-    cov = estimate.output_covariance
     joint[:, :N, :N] = cov
     joint[:, :N, N] = cov[:, :, 3]
     joint[:, N, :N] = cov[:, 3, :]
     joint[:, N, N] = cov[:, 3, 3]
     conditioned = condition_on(joint, N, noise)
     assert np.allclose(conditioned, brute_force_conditioned(cov, 3, noise), atol=1e-12)
-    assert 3 not in goal_selection(estimate, np.ones(N, bool), 1, noise, conditioned)
+    assert 3 not in goal_selection(estimate, on_nodes(conditioned), np.ones(N, bool), 1, noise)
+
+
+def test_a_candidate_between_nodes_is_scored_through_its_covariance_with_them():
+    """The candidates need not be nodes: observing a point between two nodes reduces J
+    by exactly what conditioning the nodes' covariance on it does (brute force)."""
+    estimate, variance = constructed()
+    noise = np.full(4, 1e-12)
+    grid = np.concatenate([estimate.t, [3.0, 7.0]])  # the nodes, then two candidates
+    corr = np.exp(-0.5 * ((grid[:, None] - grid[None, :]) / 1.5) ** 2)  # constructed()'s
+    sd = np.sqrt(np.concatenate([variance, variance[:, [1, 3]]], axis=1))  # (4, N + 2)
+    joint = np.einsum("ja,jb,ab->jab", sd, sd, corr) + 1e-12 * np.eye(N + 2)
+    assert np.allclose(joint[:, :N, :N], estimate.output_covariance)
+    base = objective(estimate, joint[:, :N, :N])
+    gains = [
+        base - objective(estimate, brute_force_conditioned(joint, c, noise)[:, :N, :N])
+        for c in (N, N + 1)
+    ]
+    cross, var = joint[:, :N, N:], np.einsum("jcc->jc", joint[:, N:, N:])
+    assert np.allclose(error_reduction(estimate, cross, var, noise), gains)
+    assert gains[1] > gains[0]  # 7 s sits between the sensitive nodes, 3 s near CD's peak
+    assert goal_selection(estimate, joint, np.ones(2, bool), 1, noise) == [1]
+    # conditioning on the first pick lowers the second's gain: the batch is greedy
+    assert goal_selection(estimate, joint, np.ones(2, bool), 2, noise, min_share=0.0)[0] == 1
 
 
 @pytest.mark.parametrize("mode", ["sync", "async"])

@@ -162,11 +162,12 @@ class OfflineDesign(InfillStrategy):
 
 @STRATEGIES.register("goal")
 class GoalInfill(InfillStrategy):
-    """Goal-oriented infill (:mod:`altraj.orchestrator.core.goal`): the nodes along the
-    surrogate trajectory whose evaluation most reduces the estimated trajectory error;
-    1 to :data:`~altraj.orchestrator.core.goal.MAX_POINTS` per synchronous iteration, or
-    ``k`` conditioned on the jobs in flight. Where there is no estimate (the trajectory
-    could not be trimmed: its error is not a small perturbation), GP infill."""
+    """Goal-oriented infill (:mod:`altraj.orchestrator.core.goal`): the candidates along
+    the surrogate trajectory whose evaluation most reduces the estimated trajectory
+    error; 1 to :data:`~altraj.orchestrator.core.goal.MAX_POINTS` per synchronous
+    iteration, or ``k`` conditioned on the jobs in flight. Where there is no estimate
+    (the trajectory could not be trimmed: its error is not a small perturbation), GP
+    infill."""
 
     needs_error_estimate = True
 
@@ -176,39 +177,45 @@ class GoalInfill(InfillStrategy):
             return None
         return estimate
 
-    def _eligible(self, context: InfillContext, z: Array) -> NDArray[np.bool_]:
-        """Nodes that duplicate no known or pending point (infill's duplicate test)."""
+    def _eligible(self, context: InfillContext) -> NDArray[np.bool_]:
+        """Candidates that duplicate no known or pending point (infill's duplicate test)."""
         known = context.domain.to_unit(context.known)
-        return ~_near(context.domain.to_unit(z), known, context.dedup_tol)
+        return ~_near(context.domain.to_unit(context.candidates), known, context.dedup_tol)
 
     def _noise(self, context: InfillContext) -> Array:
         return context.bank.noise_variance * context.bank.output_scale**2
+
+    def _joint(self, context: InfillContext, estimate: ErrorEstimate) -> Array:
+        """(4, N + m, N + m) output covariance at the estimate's nodes and the candidates
+        (the estimate's hyperparameter mixture), conditioned on the pending points."""
+        nodes, candidates = estimate.linearisation.z, context.candidates
+        points = np.vstack([nodes, candidates, context.pending.reshape(-1, N_Z)])
+        joint = mixture_covariance(context.bank, context.extra.get("mixture"), points)
+        if len(context.pending) == 0:
+            return joint
+        return condition_on(joint, len(nodes) + len(candidates), self._noise(context))
+
+    def _pick(
+        self, context: InfillContext, estimate: ErrorEstimate, k: int, min_share: float
+    ) -> Array:
+        chosen = goal_selection(
+            estimate,
+            self._joint(context, estimate),
+            self._eligible(context),
+            k,
+            self._noise(context),
+            min_share=min_share,
+        )
+        return context.candidates[chosen].reshape(-1, N_Z)
 
     def select(self, context: InfillContext) -> Array:
         estimate = self._estimate(context)
         if estimate is None:
             return GpInfill(self.config).select(context)
-        z = estimate.linearisation.z
-        chosen = goal_selection(
-            estimate,
-            self._eligible(context, z),
-            MAX_POINTS,
-            self._noise(context),
-            min_share=MIN_SHARE,
-        )
-        return z[chosen]
+        return self._pick(context, estimate, MAX_POINTS, MIN_SHARE)
 
     def select_batch(self, context: InfillContext, k: int) -> Array:
         estimate = self._estimate(context)
         if estimate is None:
             return super().select_batch(context, k)
-        z = estimate.linearisation.z
-        noise = self._noise(context)
-        covariance = None
-        if len(context.pending):
-            joint = mixture_covariance(
-                context.bank, context.extra.get("mixture"), np.vstack([z, context.pending])
-            )
-            covariance = condition_on(joint, len(z), noise)
-        chosen = goal_selection(estimate, self._eligible(context, z), k, noise, covariance)
-        return z[chosen]
+        return self._pick(context, estimate, k, 0.0)

@@ -10,6 +10,8 @@ import pytest
 from altraj.orchestrator.config import parse_config
 from altraj.orchestrator.core.error_estimate import ErrorEstimate, Linearisation, estimate_error
 from altraj.orchestrator.core.goal import condition_on, error_reduction, goal_selection
+from altraj.orchestrator.core.infill import _near
+from altraj.orchestrator.core.strategies import GoalInfill, InfillContext
 from altraj.orchestrator.evaluator import LocalEvaluator
 from altraj.orchestrator.study import Study
 from altraj.worker.models.representative import evaluate_point
@@ -115,6 +117,30 @@ def test_a_candidate_between_nodes_is_scored_through_its_covariance_with_them():
     assert goal_selection(estimate, joint, np.ones(2, bool), 1, noise) == [1]
     # conditioning on the first pick lowers the second's gain: the batch is greedy
     assert goal_selection(estimate, joint, np.ones(2, bool), 2, noise, min_share=0.0)[0] == 1
+
+
+def test_goal_skips_exact_repeats_only_not_the_length_scale_radius():
+    """dJ measures what a point next to a known one adds: goal keeps such candidates
+    (the loop's radius would drop them) and drops only exact repeats."""
+    config = parse_config({"infill": {"strategy": "goal"}})
+    domain = config.domain.to_domain()
+    known = np.array(domain.lower) + 0.5 * (np.array(domain.upper) - np.array(domain.lower))
+    width = np.array(domain.upper) - np.array(domain.lower)
+    candidates = np.vstack([known, known + 0.01 * width, known + 0.3 * width])
+    context = InfillContext(
+        candidates=candidates,
+        variance=np.ones((3, 4)),
+        done=known[None],
+        pending=np.empty((0, 6)),
+        domain=domain,
+        bank=None,  # type: ignore[arg-type]  # the eligibility test does not use it
+        iteration=0,
+        extra={},
+        dedup_tol=np.full(6, 0.05),  # the loop's radius: candidate 1 is inside it
+    )
+    assert _near(domain.to_unit(candidates[1:2]), domain.to_unit(known[None]), 0.05)[0]
+    eligible = GoalInfill(config)._eligible(context)
+    assert eligible.tolist() == [False, True, True]
 
 
 @pytest.mark.parametrize("mode", ["sync", "async"])

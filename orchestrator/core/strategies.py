@@ -178,9 +178,17 @@ class GoalInfill(InfillStrategy):
         return estimate
 
     def _eligible(self, context: InfillContext) -> NDArray[np.bool_]:
-        """Candidates that duplicate no known or pending point (infill's duplicate test)."""
+        """Candidates that repeat no known or pending point exactly (:data:`DEDUP_TOL`).
+
+        Not the loop's length-scale duplicate radius (``context.dedup_tol``): that radius
+        stands for "a point this close adds almost nothing" for criteria that do not
+        measure it; dJ does (a point next to a known one has a posterior variance near
+        the noise, so its dJ is near 0). Measured (docs/benchmarks.md, issue 12): with
+        the radius every candidate was inside it after 16-25 infill points and the
+        loop's farthest point chose from then on; without it, 20 seeds, goal needs a
+        median 44 / 40 calls to 0.01 % against gp's 47 / 45 (long / example ascent)."""
         known = context.domain.to_unit(context.known)
-        return ~_near(context.domain.to_unit(context.candidates), known, context.dedup_tol)
+        return ~_near(context.domain.to_unit(context.candidates), known, DEDUP_TOL)
 
     def _noise(self, context: InfillContext) -> Array:
         return context.bank.noise_variance * context.bank.output_scale**2

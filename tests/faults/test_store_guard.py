@@ -17,11 +17,12 @@ from pathlib import Path
 
 import pytest
 from fault_cluster import FaultCluster
-from zenoh_cluster import free_endpoint
+from zenoh_cluster import free_endpoint, wait_for
 
 from altraj.common.keys import StudyKeys
 from altraj.common.messages import Control
 from altraj.common.processes import altraj_command
+from altraj.orchestrator.journal import read_journal
 from altraj.orchestrator.store import journal_path, load_study, lock_path
 
 pytestmark = pytest.mark.zenoh
@@ -67,7 +68,15 @@ def test_a_second_orchestrator_on_a_store_in_use_exits_2_within_5_s(
     faults.start_study()
     faults.ask(faults.open_client(), StudyKeys(faults.study).status, b"")  # it serves
     assert lock_path(faults.store).exists()
-    before = journal_path(faults.store).read_bytes()
+    # The first orchestrator journals its initial design once it serves (under load,
+    # after the status answer): take the journal only when that is on disk.
+    journal = journal_path(faults.store)
+    wait_for(
+        lambda: sum(e["event"] == "submitted" for e in read_journal(journal)) == 6,
+        30.0,
+        "the initial design journaled",
+    )
+    before = journal.read_bytes()
     start = time.monotonic()
     second = _run(
         "orchestrator", "--study", faults.study, "--out", str(faults.store), "--resume",

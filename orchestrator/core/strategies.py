@@ -186,7 +186,7 @@ class GoalInfill(InfillStrategy):
         the noise, so its dJ is near 0). Measured (docs/benchmarks.md, issue 12): with
         the radius every candidate was inside it after 16-25 infill points and the
         loop's farthest point chose from then on; without it, 20 seeds, goal needs a
-        median 44 / 40 calls to 0.01 % against gp's 47 / 45 (long / example ascent)."""
+        median 44 / 39 calls to 0.01 % against gp's 47 / 45 (long / example ascent)."""
         known = context.domain.to_unit(context.known)
         return ~_near(context.domain.to_unit(context.candidates), known, DEDUP_TOL)
 

@@ -53,6 +53,11 @@ T = TypeVar("T")
 
 BATCH = 4
 """Points added between the cold fit and the timed warm refit (the loop's 1-4)."""
+STUDY_MAX = 120
+"""Most DoE points taken from the gp study; the rest are topped up near the reference.
+A study of the example ascent used to run out of candidates at 119 calls; since the
+loop's farthest-point fallback (issue 11) it goes on, and a study to n = 2000 calls
+(a refit per iteration at every n) takes hours, far longer than the decision it feeds."""
 TOP_UP_SIGMA = 0.02
 """Standard deviation of the top-up points around the reference [unit-cube units]."""
 POLICY_TARGET_S = {500: 0.060, 2000: 0.400}
@@ -129,8 +134,9 @@ def _near_reference(config: StudyConfig, k: int, seed: int) -> tuple[NDArray, ND
 
 
 def realistic_doe(config: StudyConfig, n: int, seed: int = 0) -> Doe:
-    """n DoE points: a gp study's, topped up near the reference if the study stops early."""
-    z, y, stop = _study_doe(config, n, seed)
+    """n DoE points: a gp study's (at most :data:`STUDY_MAX`), topped up near the
+    reference beyond that or if the study stops early."""
+    z, y, stop = _study_doe(config, min(n, STUDY_MAX), seed)
     z, y = z[:n], y[:n]
     from_study = z.shape[0]
     if from_study < n:

@@ -860,15 +860,11 @@ class Dispatcher:
     def _judge(self, result: Result) -> _Verdict:
         """Decide what a result means for its job (no side effect besides reading state)."""
         with self._lock:
-            job = self._jobs.get(result.job_id)
-            if job is None:
-                return _Verdict("rejected", "unknown job id")
-            if job.state in (JobState.DONE, JobState.FAILED):
-                return _Verdict("duplicate", f"job already {job.state.value}")
+            job = self._lease_standing_locked(result.job_id, result.lease_id, result.worker_id)
+            if isinstance(job, _Verdict):
+                return job
             if result.z != job.z:
                 return _Verdict("rejected", "z does not match the job's input")
-            if job.leases.get(result.lease_id) != result.worker_id:
-                return _Verdict("rejected", "no such lease of this job for this worker")
             current = job.lease_id == result.lease_id and job.worker_id == result.worker_id
             failure = result.failure
             retry = job.attempt < self.config.max_attempts
@@ -876,6 +872,20 @@ class Dispatcher:
                 reason = f"transient failure, job re-queued: {failure.message}"  # record nothing
                 return _Verdict("accepted", reason, job=job if current else None)
         return _Verdict("accepted", final=_evaluation_result(result, job.z), job=job)
+
+    def _lease_standing_locked(self, job_id: str, lease_id: str, worker_id: str) -> _Job | _Verdict:
+        """The job, if a result under ``lease_id`` from ``worker_id`` would be accepted
+        as far as the lease goes; else the verdict saying why not: an unknown job, a job
+        already finished, or a lease not issued for this job to this worker. Shared by
+        :meth:`_judge` and :meth:`_on_lease_check` (caller holds ``_lock``)."""
+        job = self._jobs.get(job_id)
+        if job is None:
+            return _Verdict("rejected", "unknown job id")
+        if job.state in (JobState.DONE, JobState.FAILED):
+            return _Verdict("duplicate", f"job already {job.state.value}")
+        if job.leases.get(lease_id) != worker_id:
+            return _Verdict("rejected", "no such lease of this job for this worker")
+        return job
 
     def _reject(
         self, query: zenoh.Query, job_id: str | None, worker_id: str | None, reason: str
@@ -902,18 +912,10 @@ class Dispatcher:
             query.reply_err(exc.reason.encode())
             return
         with self._lock:
-            job = self._jobs.get(check.job_id)
-            if job is None:
-                reason = "unknown job id"
-            elif job.state in (JobState.DONE, JobState.FAILED):
-                reason = f"job already {job.state.value}"
-            elif job.leases.get(check.lease_id) != check.worker_id:
-                reason = "no such lease of this job for this worker"
-            else:
-                reason = ""
+            standing = self._lease_standing_locked(check.job_id, check.lease_id, check.worker_id)
         reply: LeaseLive | Cancel = (
-            Cancel(job_id=check.job_id, lease_id=check.lease_id, reason=reason)
-            if reason
+            Cancel(job_id=check.job_id, lease_id=check.lease_id, reason=standing.reason)
+            if isinstance(standing, _Verdict)
             else LeaseLive(job_id=check.job_id, lease_id=check.lease_id)
         )
         query.reply(self.keys.leases, reply.encode())

@@ -825,12 +825,7 @@ class GPBank:
         original units squared (R&W eq. 2.24): s2 f(x_a, x_b) - V_a . V_b, V = L^-1 k(X, .)."""
         post = self._state()
         u = self.domain.to_unit(np.atleast_2d(z))
-        out = np.empty((N_Y, u.shape[0], u.shape[0]))
-        for j in range(N_Y):
-            V = self._whitened_cross(post, u, j)
-            out[j] = post.signal[j] * self._pair_profile(post, u, u, j) - V.T @ V
-            out[j] *= post.y_std[j] ** 2
-        return out
+        return np.stack([self._output_moments(post, u, j)[1] for j in range(N_Y)])
 
     @_blas_policy
     def predict_output_moments(self, z: Array, j: int) -> tuple[Array, Array]:
@@ -839,7 +834,11 @@ class GPBank:
         :meth:`predict_covariance`'s j-th matrix, sharing one cross-kernel k(z, X)
         (R&W eqs. 2.25 and 2.24). For mixtures whose draws weigh per output."""
         post = self._state()
-        u = self.domain.to_unit(np.atleast_2d(z))
+        return self._output_moments(post, self.domain.to_unit(np.atleast_2d(z)), j)
+
+    def _output_moments(self, post: _Posterior, u: Array, j: int) -> tuple[Array, Array]:
+        """GP j's mean (m,) and latent covariance (m, m) at unit-cube u (m, 6), original
+        units, from one cross-kernel (:meth:`predict_output_moments`)."""
         cross = self._pair_profile(post, u, post.x, j)  # (m, n)
         mean = post.y_mean[j] + cross @ post.coef[:, j]
         V = solve_triangular(

@@ -10,7 +10,9 @@ in the fake adapter (z0 = -1).
 ``batch`` number on its lines) of the results it is given; ``--record-delay S``
 sleeps S before each append (a slow disk: results arriving meanwhile wait for the
 next call); ``--kill-after-records K`` SIGKILLs the process right after the K-th
-append, before any of its results is acknowledged; ``--skip-journaled`` leaves
+append, before any of its results is acknowledged; ``--fail-records K`` makes the
+first K record calls raise OSError (a full disk) before journaling anything;
+``--skip-journaled`` leaves
 out the jobs whose results the journal already holds (a restart).
 """
 
@@ -51,6 +53,7 @@ def main() -> int:
     p.add_argument("--journal", type=Path)
     p.add_argument("--record-delay", type=float, default=0.0)
     p.add_argument("--kill-after-records", type=int, default=0)
+    p.add_argument("--fail-records", type=int, default=0)
     p.add_argument("--skip-journaled", action="store_true")
     p.add_argument("--out", required=True)
     args = p.parse_args()
@@ -69,9 +72,13 @@ def main() -> int:
     journal = None if args.journal is None else Journal(args.journal)
     batches: dict[str, list[int]] = {s: [] for s in args.study}  # results per record call
     appends = [0]
+    failed_records = [0]
 
     def recorder(study: str) -> Callable[[Sequence[EvaluationResult]], None]:
         def record(results: Sequence[EvaluationResult]) -> None:
+            if failed_records[0] < args.fail_records:
+                failed_records[0] += 1
+                raise OSError(28, "No space left on device (injected)")
             if journal is not None:
                 time.sleep(args.record_delay)
                 appends[0] += 1
@@ -116,6 +123,7 @@ def main() -> int:
                 "status": ev.dispatcher.snapshot().model_dump(),
                 "rejections": [vars(r) for r in ev.dispatcher.rejections],
                 "record_batches": batches[study],
+                "failed_records": failed_records[0],
             }
             for study, ev in evaluators.items()
         }

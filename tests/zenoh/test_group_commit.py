@@ -62,3 +62,17 @@ def test_crash_between_journal_and_ack_loses_nothing(cluster: Cluster) -> None:
     assert Counter(e["job_id"] for e in lines) == {f"j{i}": 1 for i in range(JOBS)}
     assert not set(killed_batch) & set(summary["recorded_counts"])
     wait_for(lambda: all(w.poll() is None for w in workers), 5, "workers still up")
+
+
+def test_a_failed_group_commit_acknowledges_none_and_the_workers_resend(cluster: Cluster) -> None:
+    """The first two record calls fail (a full disk): none of their results is
+    acknowledged, the workers re-send them, and every job is journaled exactly once."""
+    _start(cluster, "--record-delay", "0.1", "--fail-records", "2")
+    workers = [cluster.start_worker(f"w{i}", "--drain", "--cost", "0.05") for i in range(WORKERS)]
+    summary = cluster.summary(timeout=60)["s1"]
+    assert summary["failed_records"] == 2
+    assert summary["recorded_counts"] == {f"j{i}": 1 for i in range(JOBS)}
+    lines = read_journal(cluster.tmp / "results.journal")
+    assert Counter(e["job_id"] for e in lines) == {f"j{i}": 1 for i in range(JOBS)}
+    assert not summary["pending"]
+    assert [w.wait(10) for w in workers] == [0] * WORKERS

@@ -24,7 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -32,12 +32,16 @@ import numpy as np
 from scipy.stats import norm
 
 from altraj.bench.timing import machine
+from altraj.common.errors import UserError
 from altraj.orchestrator.commands.common_args import (
     add_config_argument,
     config_from_args,
     print_json,
 )
 from altraj.orchestrator.config import StudyConfig, parse_config
+from altraj.orchestrator.core.calibration import mixture_covariance
+from altraj.orchestrator.core.error_estimate import ErrorEstimate, estimate_error
+from altraj.orchestrator.core.loo_calibration import PREDICTIVE_CALIBRATIONS
 from altraj.orchestrator.core.metrics import flight_values
 from altraj.orchestrator.evaluator import LocalEvaluator
 from altraj.orchestrator.reference import compute_reference, dense_of, exact_model
@@ -66,6 +70,8 @@ class IterationRow:
     error_s: float
     band_s: float | None
     mixture_s: float | None = None
+    compared: dict[str, dict[str, list[float]]] = field(default_factory=dict)
+    """Per compared predictive calibration: its ``coverage`` and ``estimated_pct``."""
 
 
 @dataclass
@@ -89,12 +95,37 @@ def study_config(base: StudyConfig, seed: int, args: argparse.Namespace) -> Stud
     return parse_config(data, "calibration study")
 
 
+def compared_estimates(
+    study: Study, estimate: ErrorEstimate, names: list[str]
+) -> dict[str, ErrorEstimate]:
+    """The iteration's estimate with its output covariance rescaled by each of the
+    predictive calibrations ``names`` instead of the configured one (same sensitivities,
+    mixture and integration-error term): a gp study with the budget rule does not
+    depend on its estimate, so every calibration is scored on the same iterations."""
+    lin = estimate.linearisation
+    raw = mixture_covariance(study.bank, study.mixture, lin.z)
+    return {
+        name: estimate_error(
+            lin,
+            PREDICTIVE_CALIBRATIONS.get(name)().calibrate(study.bank, study.mixture, lin.z, raw),
+            estimate.discretisation,
+        )
+        for name in names
+    }
+
+
 def run_study(
-    config: StudyConfig, seed: int, reference: TrajectoryArrays, level: float
+    config: StudyConfig,
+    seed: int,
+    reference: TrajectoryArrays,
+    level: float,
+    compare: list[str] | None = None,
 ) -> StudyRows:
-    """One study to its budget, each iteration's estimate scored against the reference."""
+    """One study to its budget, each iteration's estimate scored against the reference
+    (and the estimates of the ``compare`` calibrations, :func:`compared_estimates`)."""
     truth = dense_of(reference)
     z = float(norm.ppf(0.5 + level / 2))
+    confidence = config.stop.error_confidence
     result = StudyRows(seed)
     holder: dict[str, Study] = {}
 
@@ -108,6 +139,13 @@ def run_study(
             return
         true_values = flight_values(truth(estimate.t))
         inside = np.abs(true_values - estimate.values) <= z * estimate.sd
+        compared = {
+            name: {
+                "coverage": (np.abs(true_values - e.values) <= z * e.sd).mean(axis=0).tolist(),
+                "estimated_pct": e.mean_error_pct(confidence).tolist(),
+            }
+            for name, e in compared_estimates(study, estimate, compare or []).items()
+        }
         band_cov = None
         if study.band is not None:
             band_cov = study.band.contains(flight_values(truth(study.grid))).mean(axis=0)
@@ -124,6 +162,7 @@ def run_study(
                 error_s=float(attrs["error_s"]),
                 band_s=attrs.get("band_s"),
                 mixture_s=attrs.get("mixture_s"),
+                compared=compared,
             )
         )
 
@@ -250,6 +289,34 @@ def summarise(studies: list[StudyRows], config: StudyConfig, level: float) -> di
     }
 
 
+def compared_summaries(
+    studies: list[StudyRows], config: StudyConfig, level: float, names: list[str]
+) -> dict[str, Any]:
+    """Coverage and error stop of each compared calibration on the same studies (the
+    rows with that calibration's coverage and estimated errors; cost and sample band
+    are the configured estimate's)."""
+    out = {}
+    for name in names:
+        swapped = [
+            StudyRows(
+                s.seed,
+                s.wall_s,
+                [
+                    replace(
+                        r,
+                        coverage=r.compared[name]["coverage"],
+                        estimated_pct=r.compared[name]["estimated_pct"],
+                    )
+                    for r in s.rows
+                ],
+            )
+            for s in studies
+        ]
+        summary = summarise(swapped, config, level)
+        out[name] = {"coverage": summary["coverage"], "error_stop": summary["error_stop"]}
+    return out
+
+
 def _fmt(value: float | None) -> str:
     return "-" if value is None else f"{value:.1%}"
 
@@ -321,6 +388,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--level", type=float, default=0.9, help="nominal content of the band")
     parser.add_argument("--tolerance", type=float, default=0.01, help="error stop tolerance [%%]")
     parser.add_argument("--confidence", type=float, default=0.9, help="error stop confidence")
+    parser.add_argument(
+        "--compare-calibrations",
+        default="",
+        help="also score these predictive calibrations on the same studies, comma-separated "
+        "(surrogate.predictive_calibration names, e.g. none,loo-local)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
 
@@ -328,14 +401,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     base = config_from_args(args)
     config = study_config(base, args.first_seed, args)
+    compare = [name.strip() for name in args.compare_calibrations.split(",") if name.strip()]
+    for name in compare:  # an unknown name fails before any study
+        if name not in PREDICTIVE_CALIBRATIONS:
+            known = ", ".join(PREDICTIVE_CALIBRATIONS.names())
+            raise UserError(f"--compare-calibrations: unknown {name!r}; known: {known}")
     reference = compute_reference(config).trajectory
     studies = []
     for seed in range(args.first_seed, args.first_seed + args.seeds):
-        rows = run_study(study_config(base, seed, args), seed, reference, args.level)
+        rows = run_study(study_config(base, seed, args), seed, reference, args.level, compare)
         if not args.json:
             print(f"seed {seed}: {len(rows.rows)} iterations, {rows.wall_s:.0f} s", flush=True)
         studies.append(rows)
     summary = summarise(studies, config, args.level)
+    if compare:
+        summary["compared_calibrations"] = compared_summaries(studies, config, args.level, compare)
     payload = {
         "machine": machine(),
         "scenario": getattr(args, "scenario", None) or getattr(args, "config", None) or "default",

@@ -206,6 +206,12 @@ class SurrogateConfig(_Section):
         description="importance-weighted hyperparameter draws for the band and the error "
         "estimate (orchestrator/core/calibration.py); 0: plug-in",
     )
+    predictive_calibration: str = Field(
+        "none",
+        description="a registered rescaling of the error estimate's output covariance by "
+        "leave-one-out residuals (orchestrator/core/loo_calibration.py): none, loo-global, "
+        "loo-local",
+    )
 
     @field_validator("update_policy")
     @classmethod
@@ -213,6 +219,14 @@ class SurrogateConfig(_Section):
         from altraj.orchestrator.core.updating import UPDATE_POLICIES
 
         UPDATE_POLICIES.get(name)
+        return name
+
+    @field_validator("predictive_calibration")
+    @classmethod
+    def _known_calibration(cls, name: str) -> str:
+        from altraj.orchestrator.core.loo_calibration import PREDICTIVE_CALIBRATIONS
+
+        PREDICTIVE_CALIBRATIONS.get(name)
         return name
 
 

@@ -580,6 +580,11 @@ class Study:
             self._emit("fit_warning", warnings=new)
             self._fit_warnings.update(new)
 
+    @property
+    def mixture(self) -> HyperparameterMixture | None:
+        """The hyperparameter mixture of the last iteration (None: plug-in, or not drawn)."""
+        return self._mixture
+
     def _needs_error_estimate(self) -> bool:
         return (
             self.stop_rule.needs_error_estimate

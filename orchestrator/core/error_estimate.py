@@ -62,6 +62,7 @@ from altraj.orchestrator.core.dynamics import (
 )
 from altraj.orchestrator.core.gp import GPBank, blas_policy
 from altraj.orchestrator.core.integration_error import discretisation_error, rank_one_covariance
+from altraj.orchestrator.core.loo_calibration import PREDICTIVE_CALIBRATIONS
 from altraj.orchestrator.core.trajectory import Trajectory
 
 Array = NDArray[np.float64]
@@ -348,9 +349,14 @@ def surrogate_error(
 ) -> ErrorEstimate:
     """The error estimate of the mean ``trajectory`` flown on ``bank``: sensitivities on
     the bank's means, output covariance of the hyperparameter ``mixture``
-    (:mod:`altraj.orchestrator.core.calibration`; None: plug-in), and the trajectory's
-    own integration error (:mod:`altraj.orchestrator.core.integration_error`)."""
+    (:mod:`altraj.orchestrator.core.calibration`; None: plug-in) rescaled by the
+    configured ``surrogate.predictive_calibration``
+    (:mod:`altraj.orchestrator.core.loo_calibration`), and the trajectory's own
+    integration error (:mod:`altraj.orchestrator.core.integration_error`)."""
     lin = linearise(config, bank, trajectory, bank.output_scale)
     b = discretisation_error(config, bank, lin.t, lin.values)
+    calibration = PREDICTIVE_CALIBRATIONS.get(config.surrogate.predictive_calibration)()
     with blas_policy():
-        return estimate_error(lin, mixture_covariance(bank, mixture, lin.z), b)
+        covariance = mixture_covariance(bank, mixture, lin.z)
+        covariance = calibration.calibrate(bank, mixture, lin.z, covariance)
+        return estimate_error(lin, covariance, b)

@@ -1,0 +1,199 @@
+"""Leave-one-out recalibration of the GP predictive scale (issue 12).
+
+Why. Where a GP is confidently wrong its predictive variance is too small, and no
+amount of hyperparameter averaging (:mod:`~altraj.orchestrator.core.calibration`)
+need see it: the variance does not depend on the observed values. Leave-one-out
+(LOO) residuals of the training points do: a point the others predict badly, by
+more than the predictive sd says, is direct evidence of over-confidence near it.
+
+Closed-form LOO (Rasmussen & Williams 2006, Sec. 5.4.2, eqs. 5.10-5.12). For one GP
+with K = K_f + sigma2 I on the standardised training outputs y and alpha = K^-1 y,
+leaving point i out (hyperparameters fixed) gives the predictive of y_i
+
+    mu_-i = y_i - alpha_i / [K^-1]_ii,    var_-i = 1 / [K^-1]_ii,
+
+so the residual is r_i = alpha_i / [K^-1]_ii. Under the hyperparameter mixture (the
+predictive the error estimate uses: draws k with weights w_k, covariance about the
+plug-in mean) the LOO predictive of y_i is taken the same way, about the plug-in
+LOO mean: residual r-hat_i, variance V_i = sum_k w_k (var^k_-i + (r^k_i - r-hat_i)^2)
+(the draws' weights are those of the full training set: point i is not re-weighted
+out, an approximation). The standardised LOO residual is z_i = r-hat_i / sqrt(V_i);
+for a calibrated predictive E[z_i^2] = 1.
+
+Calibrations (:data:`PREDICTIVE_CALIBRATIONS`, ``surrogate.predictive_calibration``)
+turn the z_i^2 of output j into a variance factor f_j at each query point and scale
+that output's covariance to D C_j D, D = diag(sqrt(f_j)) (positive semi-definite
+whenever C_j is):
+
+* ``none``: f = 1.
+* ``loo-global``: f_j = mean_i z_ij^2, one factor per output (the classical
+  "scale by the LOO chi^2", R&W Sec. 5.4.2 applied to the predictive scale).
+* ``loo-local``: f_j(u) = (1 + sum_i c_j(u, x_i) z_ij^2) / (1 + sum_i c_j(u, x_i)),
+  a Nadaraya-Watson average of z^2 weighted by GP j's own prior correlation c_j
+  between the query and each training point, shrunk to 1 by one pseudo-point: over
+  a region where the nearby points are predicted worse than claimed the factor
+  grows, where they are predicted better it shrinks, far from all points it is 1.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import cho_factor, cho_solve
+from scipy.spatial.distance import cdist
+
+from altraj.common.domain import N_Y, N_Z
+from altraj.orchestrator.core.calibration import NEGLIGIBLE_WEIGHT, HyperparameterMixture
+from altraj.orchestrator.core.gp import IDX_LOG_SIGNAL, GPBank
+from altraj.orchestrator.core.registry import Registry
+
+Array = NDArray[np.float64]
+
+
+def _scaled(bank: GPBank, j: int, u: Array) -> Array:
+    """Unit-cube points u (m, 6) scaled by GP j's length scales: the kernel's distance
+    is the squared Euclidean distance of the scaled points (kernels.py)."""
+    return u * np.sqrt(bank.kernel.distance_factor) * np.exp(-bank.theta[j, :N_Z])
+
+
+def _correlation(bank: GPBank, j: int, a: Array, b: Array) -> Array:
+    """GP j's prior correlation k_j / s2_j between unit-cube rows a (m, 6) and b (k, 6)."""
+    return bank.kernel.profile(cdist(_scaled(bank, j, a), _scaled(bank, j, b), "sqeuclidean"))
+
+
+def loo_moments(bank: GPBank) -> tuple[Array, Array]:
+    """(residual r (n, 4), variance (n, 4)) of the closed-form leave-one-out predictive of
+    every training point and output, standardised units (module docstring, R&W eq.
+    5.12): r_i = alpha_i / [K^-1]_ii, var_-i = 1 / [K^-1]_ii, at the bank's fitted
+    hyperparameters. K is rebuilt from the bank's public state (training inputs,
+    theta, kernel, noise plus jitter); alpha is the bank's own weights."""
+    x, theta, noise, alpha = bank.training_inputs, bank.theta, bank.noise_variance, bank.weights
+    n = x.shape[0]
+    residual, variance = np.empty((n, N_Y)), np.empty((n, N_Y))
+    for j in range(N_Y):
+        K = np.exp(theta[j, IDX_LOG_SIGNAL]) * _correlation(bank, j, x, x)
+        K.flat[:: n + 1] += noise[j]
+        inv_diag = np.diag(cho_solve(cho_factor(K, lower=True), np.eye(n)))
+        residual[:, j] = alpha[:, j] / inv_diag
+        variance[:, j] = 1.0 / inv_diag
+    return residual, variance
+
+
+def loo_z_squared(bank: GPBank, mixture: HyperparameterMixture | None) -> Array:
+    """(n, 4) squared standardised LOO residuals z^2 of the predictive the error estimate
+    uses: the plug-in GP (``mixture`` None) or the hyperparameter mixture about the
+    plug-in mean (module docstring)."""
+    residual, variance = loo_moments(bank)
+    if mixture is None:
+        return residual**2 / variance
+    weights = np.where(mixture.weights >= NEGLIGIBLE_WEIGHT, mixture.weights, 0.0)
+    weights /= weights.sum(axis=0)
+    spread = np.zeros_like(variance)
+    for b, w in zip(mixture.banks, weights, strict=True):
+        if np.any(w > 0.0):
+            r_k, var_k = loo_moments(b)
+            spread += w * (var_k + (r_k - residual) ** 2)
+    return residual**2 / spread
+
+
+class PredictiveCalibration(ABC):
+    """Rescales the surrogate outputs' error covariance at query points (a registered
+    piece: ``surrogate.predictive_calibration``)."""
+
+    name: str
+
+    @abstractmethod
+    def variance_factors(
+        self, bank: GPBank, mixture: HyperparameterMixture | None, z: Array
+    ) -> Array | None:
+        """(4, m) variance factors of each output at z (m, 6), original units; None: 1."""
+
+    def calibrate(
+        self, bank: GPBank, mixture: HyperparameterMixture | None, z: Array, covariance: Array
+    ) -> Array:
+        """``covariance`` (4, m, m) at z rescaled to D C_j D, D = diag(sqrt(f_j))."""
+        factors = self.variance_factors(bank, mixture, z)
+        if factors is None:
+            return covariance
+        root = np.sqrt(factors)
+        return covariance * root[:, :, None] * root[:, None, :]
+
+
+PREDICTIVE_CALIBRATIONS: Registry[PredictiveCalibration] = Registry("predictive calibration")
+
+
+@PREDICTIVE_CALIBRATIONS.register("none")
+class NoCalibration(PredictiveCalibration):
+    """The predictive as it is."""
+
+    def variance_factors(
+        self, bank: GPBank, mixture: HyperparameterMixture | None, z: Array
+    ) -> Array | None:
+        return None
+
+
+@PREDICTIVE_CALIBRATIONS.register("loo-global")
+class GlobalLooCalibration(PredictiveCalibration):
+    """One factor per output: the mean LOO z^2 of its training points."""
+
+    def variance_factors(
+        self, bank: GPBank, mixture: HyperparameterMixture | None, z: Array
+    ) -> Array | None:
+        mean = loo_z_squared(bank, mixture).mean(axis=0)
+        return np.repeat(mean[:, None], len(z), axis=1)
+
+
+@PREDICTIVE_CALIBRATIONS.register("loo-local")
+class LocalLooCalibration(PredictiveCalibration):
+    """A factor per output and query point: the LOO z^2 of the training points averaged
+    with GP j's own prior correlation to the query, shrunk to 1 by one pseudo-point."""
+
+    def variance_factors(
+        self, bank: GPBank, mixture: HyperparameterMixture | None, z: Array
+    ) -> Array | None:
+        z2 = loo_z_squared(bank, mixture)
+        u, x = bank.domain.to_unit(np.atleast_2d(z)), bank.training_inputs
+        out = np.empty((N_Y, len(u)))
+        for j in range(N_Y):
+            c = _correlation(bank, j, u, x)  # (m, n)
+            out[j] = (1.0 + c @ z2[:, j]) / (1.0 + c.sum(axis=1))
+        return out
+
+
+def _explained_shares(bank: GPBank, j: int, u: Array) -> Array:
+    """(m, n) share rho^2 of the leave-i-out variance of GP j at each query u that y_i
+    resolves: with a = K^-1 k(X, u) (the kriging weights of the full fit) the full
+    posterior is the leave-i-out one conditioned on y_i, so a_i = Cov_-i(f(u), y_i) /
+    var_-i(y_i) and var_-i(f(u)) = var(f(u)) + a_i^2 var_-i(y_i), hence
+    rho_i^2 = a_i^2 var_-i / (var + a_i^2 var_-i) (R&W eq. 5.12 and the block inverse)."""
+    x, theta, noise = bank.training_inputs, bank.theta, bank.noise_variance
+    n, signal = x.shape[0], np.exp(theta[j, IDX_LOG_SIGNAL])
+    K = signal * _correlation(bank, j, x, x)
+    K.flat[:: n + 1] += noise[j]
+    factor = cho_factor(K, lower=True)
+    k_u = signal * _correlation(bank, j, x, u)  # (n, m)
+    a = cho_solve(factor, k_u)
+    var = np.maximum(signal - np.einsum("nm,nm->m", k_u, a), 0.0)
+    loo_var = 1.0 / np.diag(cho_solve(factor, np.eye(n)))
+    explained = a**2 * loo_var[:, None]
+    return (explained / (var[None, :] + explained)).T
+
+
+@PREDICTIVE_CALIBRATIONS.register("loo-kriging")
+class KrigingLooCalibration(PredictiveCalibration):
+    """A factor per output and query point: the LOO z^2 of the training points averaged
+    with the share of the query's leave-i-out variance each point resolves, shrunk to 1
+    by one pseudo-point."""
+
+    def variance_factors(
+        self, bank: GPBank, mixture: HyperparameterMixture | None, z: Array
+    ) -> Array | None:
+        z2 = loo_z_squared(bank, mixture)
+        u = bank.domain.to_unit(np.atleast_2d(z))
+        out = np.empty((N_Y, len(u)))
+        for j in range(N_Y):
+            w = _explained_shares(bank, j, u)  # (m, n)
+            out[j] = (1.0 + w @ z2[:, j]) / (1.0 + w.sum(axis=1))
+        return out

@@ -38,10 +38,11 @@ whenever C_j is):
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg.lapack import dpotrf, dpotri, dpotrs
 from scipy.spatial.distance import cdist
 
 from altraj.common.domain import N_Y, N_Z
@@ -63,39 +64,64 @@ def _correlation(bank: GPBank, j: int, a: Array, b: Array) -> Array:
     return bank.kernel.profile(cdist(_scaled(bank, j, a), _scaled(bank, j, b), "sqeuclidean"))
 
 
+@dataclass(frozen=True)
+class _LooOutput:
+    """GP j's closed-form LOO: Cholesky factor (lower) of K = s2 f + (sigma2 + jitter) I,
+    rebuilt from the bank's public state, and the LOO residuals r (n,) and variances
+    (n,) of the training points, standardised units."""
+
+    chol: Array
+    residual: Array
+    variance: Array
+
+
+def _loo_output(bank: GPBank, j: int) -> _LooOutput:
+    """Module docstring, R&W eq. 5.12: r_i = alpha_i / [K^-1]_ii, var_-i = 1 / [K^-1]_ii,
+    alpha the bank's own weights, diag K^-1 from the rebuilt factor (LAPACK dpotri)."""
+    x = bank.training_inputs
+    n = x.shape[0]
+    K = np.exp(bank.theta[j, IDX_LOG_SIGNAL]) * _correlation(bank, j, x, x)
+    K.flat[:: n + 1] += bank.noise_variance[j]
+    chol, info = dpotrf(K, lower=1, clean=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"GP {j}: rebuilt covariance not positive definite")
+    inv_diag = np.diag(dpotri(chol, lower=1)[0]).copy()
+    return _LooOutput(chol, bank.weights[:, j] / inv_diag, 1.0 / inv_diag)
+
+
 def loo_moments(bank: GPBank) -> tuple[Array, Array]:
     """(residual r (n, 4), variance (n, 4)) of the closed-form leave-one-out predictive of
-    every training point and output, standardised units (module docstring, R&W eq.
-    5.12): r_i = alpha_i / [K^-1]_ii, var_-i = 1 / [K^-1]_ii, at the bank's fitted
-    hyperparameters. K is rebuilt from the bank's public state (training inputs,
-    theta, kernel, noise plus jitter); alpha is the bank's own weights."""
-    x, theta, noise, alpha = bank.training_inputs, bank.theta, bank.noise_variance, bank.weights
-    n = x.shape[0]
-    residual, variance = np.empty((n, N_Y)), np.empty((n, N_Y))
-    for j in range(N_Y):
-        K = np.exp(theta[j, IDX_LOG_SIGNAL]) * _correlation(bank, j, x, x)
-        K.flat[:: n + 1] += noise[j]
-        inv_diag = np.diag(cho_solve(cho_factor(K, lower=True), np.eye(n)))
-        residual[:, j] = alpha[:, j] / inv_diag
-        variance[:, j] = 1.0 / inv_diag
-    return residual, variance
+    every training point and output at the bank's hyperparameters, standardised units
+    (module docstring)."""
+    outputs = [_loo_output(bank, j) for j in range(N_Y)]
+    return (
+        np.column_stack([o.residual for o in outputs]),
+        np.column_stack([o.variance for o in outputs]),
+    )
+
+
+def _z_squared(bank: GPBank, mixture: HyperparameterMixture | None, j: int) -> Array:
+    """(n,) squared standardised LOO residuals of output j (:func:`loo_z_squared`)."""
+    plug_in = _loo_output(bank, j)
+    if mixture is None:
+        return plug_in.residual**2 / plug_in.variance
+    weights = np.where(mixture.weights[:, j] >= NEGLIGIBLE_WEIGHT, mixture.weights[:, j], 0.0)
+    weights /= weights.sum()
+    spread = np.zeros_like(plug_in.variance)
+    for b, w in zip(mixture.banks, weights, strict=True):
+        if w > 0.0:
+            draw = _loo_output(b, j)
+            spread += w * (draw.variance + (draw.residual - plug_in.residual) ** 2)
+    return plug_in.residual**2 / spread
 
 
 def loo_z_squared(bank: GPBank, mixture: HyperparameterMixture | None) -> Array:
     """(n, 4) squared standardised LOO residuals z^2 of the predictive the error estimate
     uses: the plug-in GP (``mixture`` None) or the hyperparameter mixture about the
-    plug-in mean (module docstring)."""
-    residual, variance = loo_moments(bank)
-    if mixture is None:
-        return residual**2 / variance
-    weights = np.where(mixture.weights >= NEGLIGIBLE_WEIGHT, mixture.weights, 0.0)
-    weights /= weights.sum(axis=0)
-    spread = np.zeros_like(variance)
-    for b, w in zip(mixture.banks, weights, strict=True):
-        if np.any(w > 0.0):
-            r_k, var_k = loo_moments(b)
-            spread += w * (var_k + (r_k - residual) ** 2)
-    return residual**2 / spread
+    plug-in mean, each draw's GP j only where its weight for j counts (module
+    docstring; the draws' weights as :func:`~altraj.orchestrator.core.calibration.
+    mixture_covariance` uses them)."""
+    return np.column_stack([_z_squared(bank, mixture, j) for j in range(N_Y)])
 
 
 class PredictiveCalibration(ABC):
@@ -168,17 +194,14 @@ def _explained_shares(bank: GPBank, j: int, u: Array) -> Array:
     posterior is the leave-i-out one conditioned on y_i, so a_i = Cov_-i(f(u), y_i) /
     var_-i(y_i) and var_-i(f(u)) = var(f(u)) + a_i^2 var_-i(y_i), hence
     rho_i^2 = a_i^2 var_-i / (var + a_i^2 var_-i) (R&W eq. 5.12 and the block inverse)."""
-    x, theta, noise = bank.training_inputs, bank.theta, bank.noise_variance
-    n, signal = x.shape[0], np.exp(theta[j, IDX_LOG_SIGNAL])
-    K = signal * _correlation(bank, j, x, x)
-    K.flat[:: n + 1] += noise[j]
-    factor = cho_factor(K, lower=True)
-    k_u = signal * _correlation(bank, j, x, u)  # (n, m)
-    a = cho_solve(factor, k_u)
+    loo = _loo_output(bank, j)
+    signal = np.exp(bank.theta[j, IDX_LOG_SIGNAL])
+    k_u = signal * _correlation(bank, j, bank.training_inputs, u)  # (n, m)
+    a = dpotrs(loo.chol, k_u, lower=1)[0]
     var = np.maximum(signal - np.einsum("nm,nm->m", k_u, a), 0.0)
-    loo_var = 1.0 / np.diag(cho_solve(factor, np.eye(n)))
-    explained = a**2 * loo_var[:, None]
-    return (explained / (var[None, :] + explained)).T
+    explained = a**2 * loo.variance[:, None]
+    total = np.maximum(var[None, :] + explained, np.finfo(float).tiny)  # 0 / 0 -> 0
+    return (explained / total).T
 
 
 @PREDICTIVE_CALIBRATIONS.register("loo-kriging")

@@ -11,8 +11,13 @@ from altraj.orchestrator.cli import main
 
 def test_calibration_bench_json(capsys, tmp_path):
     argv = ["bench", "calibration", "--seeds", "1", "--budget", "34", "--json"]
-    assert main([*argv, "--out", str(tmp_path / "c.json")]) == 0
+    compare = ["--compare-calibrations", "none,loo-kriging"]
+    assert main([*argv, *compare, "--out", str(tmp_path / "c.json")]) == 0
     doc = json.loads(capsys.readouterr().out)
+    compared = doc["compared_calibrations"]
+    assert compared["none"]["coverage"] == doc["coverage"]  # the configured one, rescored
+    assert compared["none"]["error_stop"] == doc["error_stop"]
+    assert 0.0 <= compared["loo-kriging"]["coverage"]["alt"] <= 1.0
     cov = doc["coverage"]
     assert set(cov) >= {"alt", "mach", "before_stagnation", "after_stagnation"}
     assert cov["iterations"] > 0 and 0.0 <= cov["alt"] <= 1.0 and 0.0 <= cov["mach"] <= 1.0
@@ -21,6 +26,13 @@ def test_calibration_bench_json(capsys, tmp_path):
     row = doc["studies"][0]["rows"][-1]
     assert row["estimated_pct"][0] > 0 and row["true_pct"][0] > 0
     assert json.loads((tmp_path / "c.json").read_text())["seeds"] == 1
+
+
+def test_calibration_bench_refuses_an_unknown_calibration_before_any_study(capsys):
+    argv = ["bench", "calibration", "--seeds", "1", "--compare-calibrations", "none,bogus"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "unknown 'bogus'" in err and "loo-kriging" in err and "Traceback" not in err
 
 
 def _row(calls: int, change: float | None, true_max: float) -> IterationRow:

@@ -33,6 +33,21 @@ whenever C_j is):
   between the query and each training point, shrunk to 1 by one pseudo-point: over
   a region where the nearby points are predicted worse than claimed the factor
   grows, where they are predicted better it shrinks, far from all points it is 1.
+  With the fitted length scales (several at their bound of 100) the correlations are
+  nearly uniform over a trajectory: measured, the factor at the first 30 % of the
+  flight's nodes is within ~15 % of that at the rest, so this is nearly ``loo-global``.
+* ``loo-kriging``: the same average with weights rho_i^2(u), the share of the query's
+  leave-i-out variance that y_i resolves (:func:`_explained_shares`): the kriging
+  weights screen distant points, so the factor is local even at long length scales
+  (measured on the example ascent, CD: early-flight nodes 0.9-2.6, the rest 0.3-0.6
+  at n = 34-46).
+
+Measured (docs/band.md, "Leave-one-out recalibration", 20 seeds per scenario): none of
+the three brings the early-flight coverage up, because the training points' LOO
+residuals are not where the trajectory is confidently wrong (the mixture's mean LOO
+z^2 is mostly 0.1-0.9 while the early nodes' CD errors are 1.3-3.4 sd): ``loo-
+global`` and ``loo-local`` shrink the estimate and lose 5-13 coverage points,
+``loo-kriging`` changes every cell by at most 1-2 points. The default is ``none``.
 """
 
 from __future__ import annotations

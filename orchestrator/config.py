@@ -200,6 +200,12 @@ class SurrogateConfig(_Section):
         gt=0,
         description="gradient: re-optimise when max |dLML/dtheta| / n exceeds this [nats/point]",
     )
+    fit_threads: int = Field(
+        0,
+        ge=0,
+        description="threads fitting the four GPs' hyperparameters concurrently (one BLAS "
+        "thread each; the fit is the same whatever the count); 0: one per usable CPU, at most 4",
+    )
     hyperparameter_draws: int = Field(
         32,
         ge=0,

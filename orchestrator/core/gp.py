@@ -43,10 +43,12 @@ held to :data:`BLAS_THREADS`.
 from __future__ import annotations
 
 import copy
+import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import suppress
 from dataclasses import dataclass, replace
-from functools import cache, wraps
+from functools import cache, lru_cache, wraps
 from typing import Any, TypeVar, cast
 
 import numpy as np
@@ -59,6 +61,7 @@ from threadpoolctl import ThreadpoolController
 from altraj.common.domain import IDX_CM, N_Y, N_Z, Y_NAMES, Z_NAMES, Domain
 from altraj.orchestrator.config import SurrogateConfig
 from altraj.orchestrator.core.kernels import KERNELS, StationaryKernel
+from altraj.orchestrator.core.lapack import potrf, potri, potrs
 
 Array = NDArray[np.float64]
 
@@ -88,15 +91,18 @@ def _cholesky(K: Array) -> tuple[Array, float]:
     Returns (L, jitter) with L L^T = K + jitter I; jitter is 0 unless plain
     factorisation fails, then JITTER_START * mean(diag K) * 10^i, i = 0, 1, ...
     Raises :class:`numpy.linalg.LinAlgError` if no jitter in JITTER_TRIES helps.
+    L is Fortran-ordered with zeros above the diagonal; only K's lower triangle is read.
+    LAPACK runs without the GIL (:mod:`altraj.orchestrator.core.lapack`).
     """
-    L, info = dpotrf(K, lower=1, clean=1)
-    if info == 0:
+    L = np.asfortranarray(np.tril(K))
+    if potrf(L) == 0:
         return L, 0.0
     scale = JITTER_START * float(np.mean(np.diag(K)))
     for i in range(JITTER_TRIES):
         jitter = scale * 10.0**i
-        L, info = dpotrf(K + jitter * np.eye(K.shape[0]), lower=1, clean=1)
-        if info == 0:
+        L = np.asfortranarray(np.tril(K))
+        _add_to_diagonal(L, jitter)
+        if potrf(L) == 0:
             return L, jitter
     raise np.linalg.LinAlgError(
         f"covariance matrix not positive definite even with jitter {jitter:.3g}"
@@ -139,7 +145,7 @@ class _Factor:
 def _factor(K: Array, noise: float, y: Array) -> _Factor:
     """Factorise K + noise I (K (n, n) overwritten) and solve for standardised y (n,)."""
     L, jitter = _cholesky(_add_to_diagonal(K, noise))
-    alpha, _ = dpotrs(L, y, lower=1)
+    alpha = potrs(L, y)
     return _Factor(L, alpha, jitter, _lml(L, alpha, y))
 
 
@@ -149,19 +155,14 @@ def _lml(chol: Array, alpha: Array, y: Array) -> float:
     return -0.5 * float(y @ alpha) - float(np.log(np.diag(chol)).sum()) - 0.5 * n * _LOG_2PI
 
 
-def _factorise(
-    theta: Array, sq_diff: Array, y: Array, kernel: StationaryKernel
-) -> tuple[_Factor, Array, Array]:
-    """Factorise K_theta + sigma2 I on standardised y (n,); also return f and w (n * n,).
-
-    f is the kernel profile and w = -2 f'(s) its weight (see :mod:`kernels`) on
-    the flattened training pairs, which the likelihood gradient reuses.
-    """
-    n = y.shape[0]
-    signal, noise = np.exp(theta[IDX_LOG_SIGNAL]), np.exp(theta[IDX_LOG_NOISE])
-    s = (kernel.distance_factor * np.exp(-2.0 * theta[:N_Z])) @ sq_diff
-    f, w = kernel.profile_and_weight(s)
-    return _factor((signal * f).reshape(n, n), noise, y), f, w
+@lru_cache(maxsize=2)
+def _upper_weights(n: int) -> Array:
+    """(n, n) read-only: 2 above the diagonal, 1 on it, 0 below. For symmetric A and D,
+    sum(U * A * D) = sum(A * D) = tr(A D) reads A's upper triangle only."""
+    weights = np.triu(np.full((n, n), 2.0), 1)
+    weights.flat[:: n + 1] = 1.0
+    weights.flags.writeable = False
+    return weights
 
 
 def _extend_factor(
@@ -232,20 +233,33 @@ def log_marginal_likelihood(
     scikit-learn's ``log_marginal_likelihood(theta', eval_gradient=True)`` of a
     ``ConstantKernel * Matern/RBF + WhiteKernel`` GP with ``normalize_y=True``,
     theta' = (log s2, log l, log sigma2). Raises LinAlgError if K is singular.
+
+    The optimiser's inner loop: K is factorised and inverted in place (K is symmetric
+    to the bit, since sq_diff is, so its C-ordered buffer is also its Fortran-ordered
+    self), the traces tr(K^-1 D) read K^-1's upper triangle with :func:`_upper_weights`
+    (no symmetrised copy), and LAPACK runs without the GIL so that the four GPs can
+    fit in threads.
     """
-    factor, f, w = _factorise(theta, sq_diff, y, kernel)
+    n = y.shape[0]
     signal, noise = np.exp(theta[IDX_LOG_SIGNAL]), np.exp(theta[IDX_LOG_NOISE])
-    k_inv, _ = dpotri(factor.chol, lower=1)  # lower triangle of K^-1
-    k_inv += np.tril(k_inv, -1).T
-    W = np.outer(factor.alpha, factor.alpha)
-    W -= k_inv
+    s = (kernel.distance_factor * np.exp(-2.0 * theta[:N_Z])) @ sq_diff
+    f, w = kernel.profile_and_weight(s)
+    lower = _add_to_diagonal(signal * f.reshape(n, n), noise).T  # Fortran view of K
+    if potrf(lower) != 0:  # not positive definite: start again, with jitter
+        lower, _ = _cholesky(_add_to_diagonal(signal * f.reshape(n, n), noise))
+    alpha = potrs(lower, y)
+    lml = _lml(lower, alpha, y)
+    potri(lower)  # lower triangle of K^-1 (= upper of the C view); the rest is K or 0
+    W = np.outer(alpha, alpha)
+    W -= lower.T * _upper_weights(n)  # sum(W * D) = tr((alpha alpha^T - K^-1) D), D sym.
     W_flat = W.ravel()
     grad = np.empty(N_THETA)
-    length_factor = 0.5 * signal * kernel.distance_factor * np.exp(-2.0 * theta[:N_Z])
-    grad[:N_Z] = length_factor * (sq_diff @ (W_flat * w))
     grad[IDX_LOG_SIGNAL] = 0.5 * signal * float(W_flat @ f)
     grad[IDX_LOG_NOISE] = 0.5 * noise * float(np.trace(W))
-    return factor.log_marginal_likelihood, grad
+    W_flat *= w
+    length_factor = 0.5 * signal * kernel.distance_factor * np.exp(-2.0 * theta[:N_Z])
+    grad[:N_Z] = length_factor * (sq_diff @ W_flat)
+    return lml, grad
 
 
 # --------------------------------------------------------------------------- optimisation
@@ -285,6 +299,69 @@ def _initial_theta(bounds: Array) -> Array:
     return np.clip(theta, bounds[:, 0], bounds[:, 1])
 
 
+@dataclass(frozen=True)
+class StallRule:
+    """When an L-BFGS-B run has stopped making progress that means anything.
+
+    The run ends as soon as it evaluates a theta within ``step`` of the best theta
+    found so far in every component [log units: relative changes of the length
+    scales and variances] that improves the best LML by at most ``gain`` [nats].
+    L-BFGS-B's own tests are relative to |LML| (ftol) or on the gradient (gtol),
+    and at a few hundred points both lie below the LML's rounding noise: at n = 500
+    (bench decision DoE, noise variance on its 1e-10 bound, K's condition number
+    ~1e13) moving theta by 1e-15 changes the LML by 0.01-0.04 nats, so line searches
+    end in dozens of evaluations 1e-6..1e-15 apart that compare rounding errors
+    (docs/surrogate.md, "Convergence"). A step below 1e-4 changes no length scale by
+    more than 0.01 %; requiring the evaluation to also gain under 1e-3 nats (a
+    likelihood ratio of 1.001) keeps a run going that still climbs in small steps.
+    """
+
+    step: float = 1e-4
+    gain: float = 1e-3
+
+
+STALL_RULE = StallRule()
+"""The stall rule of every fit (measured in docs/benchmarks.md, "Decision")."""
+
+
+class _Stalled(Exception):
+    """Raised by :class:`_Objective` to end an L-BFGS-B run (see :class:`StallRule`)."""
+
+
+class _Objective:
+    """-LML and its gradient of standardised y (n,) for L-BFGS-B (which minimises),
+    keeping the best theta evaluated and raising :class:`_Stalled` on a stall.
+
+    A theta where K is singular even with jitter scores +inf (as in scikit-learn).
+    """
+
+    def __init__(
+        self, sq_diff: Array, y: Array, kernel: StationaryKernel, stall: StallRule | None
+    ) -> None:
+        self.sq_diff, self.y, self.kernel, self.stall = sq_diff, y, kernel, stall
+        self.evaluations = 0
+        self.best_theta: Array | None = None
+        self.best_lml = -np.inf
+
+    def __call__(self, theta: Array) -> tuple[float, Array]:
+        self.evaluations += 1
+        try:
+            lml, grad = log_marginal_likelihood(theta, self.sq_diff, self.y, self.kernel)
+        except np.linalg.LinAlgError:
+            return np.inf, np.zeros_like(theta)
+        previous, near = self.best_lml, self._near_best(theta)
+        if lml > previous:
+            self.best_theta, self.best_lml = theta.copy(), lml
+        if near and lml <= previous + cast(StallRule, self.stall).gain:
+            raise _Stalled
+        return -lml, -grad
+
+    def _near_best(self, theta: Array) -> bool:
+        if self.stall is None or self.best_theta is None:
+            return False
+        return bool(np.max(np.abs(theta - self.best_theta)) < self.stall.step)
+
+
 def _maximise_lml(
     sq_diff: Array,
     y: Array,
@@ -292,32 +369,26 @@ def _maximise_lml(
     bounds: Array,
     starts: Array,
     options: dict[str, float],
+    stall: StallRule | None = STALL_RULE,
 ) -> tuple[Array, int]:
-    """Best theta over L-BFGS-B runs from each row of ``starts`` and the LML evaluation count.
-
-    A start where K is singular even with jitter scores -inf (as in scikit-learn).
+    """Best theta evaluated over L-BFGS-B runs from each row of ``starts`` (each ending on
+    scipy's tests in ``options`` or on ``stall``; None: scipy's only) and the LML
+    evaluation count. The best evaluated point, not scipy's last iterate: a line search
+    that fails in rounding noise can end on a worse point than the one it started from.
     """
     from scipy.optimize import minimize  # 0.5 s to import; only a re-optimisation needs it
 
-    evaluations = 0
-
-    def objective(theta: Array) -> tuple[float, Array]:
-        nonlocal evaluations
-        evaluations += 1
-        try:
-            lml, grad = log_marginal_likelihood(theta, sq_diff, y, kernel)
-        except np.linalg.LinAlgError:
-            return np.inf, np.zeros_like(theta)
-        return -lml, -grad
-
-    runs = [
-        minimize(objective, x0, jac=True, method="L-BFGS-B", bounds=bounds, options=options)
-        for x0 in starts
-    ]
-    best = min(runs, key=lambda run: run.fun)
-    if not np.isfinite(best.fun):
+    evaluations, best_lml, best_theta = 0, -np.inf, None
+    for x0 in starts:
+        objective = _Objective(sq_diff, y, kernel, stall)
+        with suppress(_Stalled):  # the stall rule ended the run
+            minimize(objective, x0, jac=True, method="L-BFGS-B", bounds=bounds, options=options)
+        evaluations += objective.evaluations
+        if objective.best_lml > best_lml:
+            best_lml, best_theta = objective.best_lml, objective.best_theta
+    if best_theta is None:
         raise np.linalg.LinAlgError("the covariance matrix was singular at every optimiser start")
-    return best.x, evaluations
+    return best_theta, evaluations
 
 
 @cache
@@ -330,6 +401,15 @@ def blas_policy() -> Any:
     """Context manager holding BLAS to :data:`BLAS_THREADS` (restored on exit): the one
     thread policy of every GP computation, for callers outside the bank's methods."""
     return _blas_threads().limit(limits=BLAS_THREADS, user_api="blas")
+
+
+def fit_threads(configured: int) -> int:
+    """Threads for the four GP fits: ``configured``, or for 0 one per CPU this process
+    may run on (its affinity mask), at most one per output."""
+    if configured > 0:
+        return min(configured, N_Y)
+    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, min(usable or 1, N_Y))
 
 
 BLAS_THREADS = 1
@@ -491,11 +571,8 @@ class GPBank:
         Random restarts on a warm-started fit.
     warm_ftol:
         L-BFGS-B relative LML tolerance on a warm-started fit; cold fits use
-        scipy's default (2.2e-9, as scikit-learn). 1e-7 leaves ~1e-3 nats on the
-        table, which the next refit (from these hyperparameters) recovers.
-    workers:
-        Threads fitting the outputs concurrently (1: sequentially). LAPACK in
-        scipy holds the GIL, so on a small machine 1 is as fast.
+        scipy's default (2.2e-9, as scikit-learn). Every fit also ends on
+        :data:`STALL_RULE`, which at a few hundred points ends it first.
     signal_variance_bounds:
         Bounds of s2 [standardised units^2].
     """
@@ -508,7 +585,6 @@ class GPBank:
         seed: int = 0,
         warm_restarts: int = 0,
         warm_ftol: float = 1e-7,
-        workers: int = 1,
         signal_variance_bounds: tuple[float, float] = SIGNAL_VARIANCE_BOUNDS,
     ) -> None:
         self.domain = domain
@@ -517,7 +593,8 @@ class GPBank:
         self.seed = seed
         self.warm_restarts = warm_restarts
         self.warm_ftol = warm_ftol
-        self.workers = workers
+        self.threads = fit_threads(self.config.fit_threads)
+        """Threads fitting the four GPs concurrently (``surrogate.fit_threads``)."""
         self.bounds = _log_bounds(self.config, signal_variance_bounds)
         self._post: _Posterior | None = None
         self.fit_count = 0
@@ -534,7 +611,9 @@ class GPBank:
         yet) runs L-BFGS-B from the previous hyperparameters plus ``warm_restarts``
         random starts, to ``warm_ftol``; a cold start from :func:`_initial_theta`
         plus ``config.restarts`` random starts uniform in the log bounds.
-        BLAS is held to BLAS_THREADS meanwhile (as in every batch method).
+        The four GPs fit in :attr:`threads` threads (LAPACK without the GIL), each
+        BLAS call held to BLAS_THREADS (as in every batch method); the result is
+        the same to the bit whatever the thread count.
         Raises ValueError for fewer than 2 points or a non-finite value (naming it).
         """
         data = _training_set(z, y, self.domain)
@@ -550,18 +629,22 @@ class GPBank:
         self.fit_count += 1
         sq_diff = squared_differences(data.x)
 
-        def fit_output(j: int) -> tuple[Array, int]:
+        def fit_output(j: int) -> tuple[Array, int, _Factor]:
             starts = np.vstack([first[j], random[j]])
             y_j = data.y_standard[:, j]
-            return _maximise_lml(sq_diff, y_j, self.kernel, self.bounds, starts, options)
+            theta_j, count = _maximise_lml(sq_diff, y_j, self.kernel, self.bounds, starts, options)
+            return theta_j, count, self._factor_at(data, theta_j, j)
 
-        if self.workers > 1:
-            with ThreadPoolExecutor(self.workers) as pool:
+        if self.threads > 1:
+            with ThreadPoolExecutor(self.threads) as pool:
                 results = list(pool.map(fit_output, range(N_Y)))
         else:
             results = [fit_output(j) for j in range(N_Y)]
-        theta = np.array([theta_j for theta_j, _ in results])
-        return self._install(data, theta, [count for _, count in results], warm)
+        theta = np.array([theta_j for theta_j, _, _ in results])
+        factors = tuple(factor for _, _, factor in results)
+        summaries = self._publish(data, theta, factors, [count for _, count, _ in results], warm)
+        self._factor_sizes = [data.z.shape[0]]
+        return summaries
 
     @_blas_policy
     def condition(self, z: Array, y: Array, theta: Array | None = None) -> tuple[FitSummary, ...]:
@@ -639,14 +722,16 @@ class GPBank:
         self, data: _TrainingSet, theta: Array, evaluations: list[int], warm: bool
     ) -> tuple[FitSummary, ...]:
         """Factorise every GP at theta, publish the posterior, summarise."""
-        factors = []
-        for j in range(N_Y):
-            scale = np.sqrt(self.kernel.distance_factor) * np.exp(-theta[j, :N_Z])
-            K = _gram(data.x, data.x, scale, np.exp(theta[j, IDX_LOG_SIGNAL]), self.kernel)
-            factors.append(_factor(K, np.exp(theta[j, IDX_LOG_NOISE]), data.y_standard[:, j]))
-        summaries = self._publish(data, theta, tuple(factors), evaluations, warm)
+        factors = tuple(self._factor_at(data, theta[j], j) for j in range(N_Y))
+        summaries = self._publish(data, theta, factors, evaluations, warm)
         self._factor_sizes = [data.z.shape[0]]
         return summaries
+
+    def _factor_at(self, data: _TrainingSet, theta_j: Array, j: int) -> _Factor:
+        """GP j factorised at its hyperparameters theta_j (N_THETA,) on ``data``."""
+        scale = np.sqrt(self.kernel.distance_factor) * np.exp(-theta_j[:N_Z])
+        K = _gram(data.x, data.x, scale, np.exp(theta_j[IDX_LOG_SIGNAL]), self.kernel)
+        return _factor(K, np.exp(theta_j[IDX_LOG_NOISE]), data.y_standard[:, j])
 
     def _publish(
         self,

@@ -46,7 +46,6 @@ import copy
 import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import suppress
 from dataclasses import dataclass, replace
 from functools import cache, lru_cache, wraps
 from typing import Any, TypeVar, cast
@@ -301,19 +300,24 @@ def _initial_theta(bounds: Array) -> Array:
 
 @dataclass(frozen=True)
 class StallRule:
-    """When an L-BFGS-B run has stopped making progress that means anything.
+    """When an L-BFGS-B line search has stopped resolving anything but rounding noise.
 
-    The run ends as soon as it evaluates a theta within ``step`` of the best theta
-    found so far in every component [log units: relative changes of the length
-    scales and variances] that improves the best LML by at most ``gain`` [nats].
-    L-BFGS-B's own tests are relative to |LML| (ftol) or on the gradient (gtol),
-    and at a few hundred points both lie below the LML's rounding noise: at n = 500
-    (bench decision DoE, noise variance on its 1e-10 bound, K's condition number
-    ~1e13) moving theta by 1e-15 changes the LML by 0.01-0.04 nats, so line searches
-    end in dozens of evaluations 1e-6..1e-15 apart that compare rounding errors
-    (docs/surrogate.md, "Convergence"). A step below 1e-4 changes no length scale by
-    more than 0.01 %; requiring the evaluation to also gain under 1e-3 nats (a
-    likelihood ratio of 1.001) keeps a run going that still climbs in small steps.
+    A *stall* is an evaluation at a theta within ``step`` of the best theta found so
+    far in every component [log units: relative changes of the length scales and
+    variances] that improves the best LML by at most ``gain`` [nats]. On a stall the
+    run restarts from the best theta with a fresh quasi-Newton memory (what L-BFGS-B
+    itself does when a line search fails), and ends on a stall with no gain of more
+    than ``gain`` since the previous one (where L-BFGS-B would report an abnormal
+    line-search termination after up to 2 x 20 evaluations).
+
+    Why: L-BFGS-B's own tests are relative to |LML| (ftol) or on the gradient
+    (gtol), and at a few hundred points both lie below the LML's rounding noise: at
+    n = 500 (the bench decision DoE, noise variance on its 1e-10 bound, K's condition
+    number ~1e13) moving theta by 1e-15 changes the LML by 0.01-0.04 nats near the
+    optimum and by up to 1 nat on the way there, so line searches end in dozens of
+    evaluations 1e-6..1e-15 apart that compare rounding errors (docs/surrogate.md,
+    "Convergence"). A step below 1e-4 changes no length scale or variance by more
+    than 0.01 %; 1e-3 nats is a likelihood ratio of 1.001.
     """
 
     step: float = 1e-4
@@ -332,7 +336,8 @@ class _Objective:
     """-LML and its gradient of standardised y (n,) for L-BFGS-B (which minimises),
     keeping the best theta evaluated and raising :class:`_Stalled` on a stall.
 
-    A theta where K is singular even with jitter scores +inf (as in scikit-learn).
+    A theta where K is singular even with jitter scores +inf (as in scikit-learn). The
+    best theta itself (where a restart begins) is answered from memory.
     """
 
     def __init__(
@@ -342,8 +347,11 @@ class _Objective:
         self.evaluations = 0
         self.best_theta: Array | None = None
         self.best_lml = -np.inf
+        self._best_grad = np.zeros(N_THETA)
 
     def __call__(self, theta: Array) -> tuple[float, Array]:
+        if self.best_theta is not None and np.array_equal(theta, self.best_theta):
+            return -self.best_lml, -self._best_grad
         self.evaluations += 1
         try:
             lml, grad = log_marginal_likelihood(theta, self.sq_diff, self.y, self.kernel)
@@ -351,7 +359,7 @@ class _Objective:
             return np.inf, np.zeros_like(theta)
         previous, near = self.best_lml, self._near_best(theta)
         if lml > previous:
-            self.best_theta, self.best_lml = theta.copy(), lml
+            self.best_theta, self.best_lml, self._best_grad = theta.copy(), lml, grad
         if near and lml <= previous + cast(StallRule, self.stall).gain:
             raise _Stalled
         return -lml, -grad
@@ -372,17 +380,25 @@ def _maximise_lml(
     stall: StallRule | None = STALL_RULE,
 ) -> tuple[Array, int]:
     """Best theta evaluated over L-BFGS-B runs from each row of ``starts`` (each ending on
-    scipy's tests in ``options`` or on ``stall``; None: scipy's only) and the LML
-    evaluation count. The best evaluated point, not scipy's last iterate: a line search
-    that fails in rounding noise can end on a worse point than the one it started from.
+    scipy's tests in ``options`` or by ``stall``, see :class:`StallRule`; None: scipy's
+    tests only) and the LML evaluation count. The best evaluated point, not scipy's last
+    iterate: a line search that fails in rounding noise can end on a worse point than
+    the one it started from.
     """
     from scipy.optimize import minimize  # 0.5 s to import; only a re-optimisation needs it
 
     evaluations, best_lml, best_theta = 0, -np.inf, None
     for x0 in starts:
         objective = _Objective(sq_diff, y, kernel, stall)
-        with suppress(_Stalled):  # the stall rule ended the run
-            minimize(objective, x0, jac=True, method="L-BFGS-B", bounds=bounds, options=options)
+        x, at_last_stall = x0, -np.inf
+        while True:
+            try:
+                minimize(objective, x, jac=True, method="L-BFGS-B", bounds=bounds, options=options)
+                break
+            except _Stalled:
+                if objective.best_lml <= at_last_stall + cast(StallRule, stall).gain:
+                    break
+                x, at_last_stall = objective.best_theta, objective.best_lml
         evaluations += objective.evaluations
         if objective.best_lml > best_lml:
             best_lml, best_theta = objective.best_lml, objective.best_theta

@@ -37,7 +37,10 @@ points at fixed hyperparameters by growing each factor (O(n^2 k) for k points) a
 :meth:`GPBank.projected_gradient` gives the likelihood gradient at the current
 hyperparameters from the existing factors; :meth:`GPBank.state_dict` is what a
 resumed study needs to rebuild the bank exactly. Every batch method runs with BLAS
-held to :data:`BLAS_THREADS`.
+held to :data:`BLAS_THREADS`; :meth:`GPBank.fit` fits the four GPs in threads
+(``surrogate.fit_threads``, LAPACK without the GIL from
+:mod:`altraj.orchestrator.core.lapack`) and ends each optimiser run by
+:class:`StallRule` (docs/surrogate.md, "Re-optimisation").
 """
 
 from __future__ import annotations
@@ -316,7 +319,7 @@ class StallRule:
     number ~1e13) moving theta by 1e-15 changes the LML by 0.01-0.04 nats near the
     optimum and by up to 1 nat on the way there, so line searches end in dozens of
     evaluations 1e-6..1e-15 apart that compare rounding errors (docs/surrogate.md,
-    "Convergence"). A step below 1e-4 changes no length scale or variance by more
+    "Re-optimisation"). A step below 1e-4 changes no length scale or variance by more
     than 0.01 %; 1e-3 nats is a likelihood ratio of 1.001.
     """
 

@@ -1,12 +1,14 @@
 """LAPACK's Cholesky routines called without holding the GIL, so GPs can fit in threads.
 
-``scipy.linalg.lapack``'s wrappers (f2py) keep the GIL while LAPACK runs: two threads
-each factorising and inverting a 500 x 500 matrix (``dpotrf`` + ``dpotri``, 20 times)
-took 0.97x-0.91x the wall time of one thread doing both in turn, i.e. they did not
-overlap (2026-12-20, 2 vCPUs). scipy exports the same LAPACK to Cython as ``nogil``
-functions (``scipy.linalg.cython_lapack``, a public API); its ``__pyx_capi__``
-capsules hold their C addresses, and a ctypes call through a C function pointer
-releases the GIL for the duration of the call (the route numba takes to LAPACK).
+``scipy.linalg.lapack``'s wrappers (f2py) keep the GIL while LAPACK runs: a thread
+sleeping 10 ms while another factorises or inverts a 2000 x 2000 matrix in place
+(``overwrite`` set, so no copy) wakes only when the call returns, 4 times out of 4
+(2026-12-20), so the four GPs' factorisations could not overlap in threads. scipy
+exports the same LAPACK to Cython as ``nogil`` functions
+(``scipy.linalg.cython_lapack``, a public API); its ``__pyx_capi__`` capsules hold
+their C addresses, and a ctypes call through a C function pointer releases the GIL
+for the duration of the call (the route numba takes to LAPACK); the sleeping thread
+then wakes during the call (tests/test_lapack_nogil.py).
 Same library, same routine: the results equal ``scipy.linalg.lapack``'s bit for bit
 (tests/test_lapack_nogil.py).
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -26,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from altraj.bench.options import comma_list
+from altraj.bench.pool_use import PHASES, PoolSampler, WaitTimer, idle_breakdown
 from altraj.bench.timing import machine
 from altraj.common.errors import UserError
 from altraj.common.processes import python_command
@@ -74,6 +76,8 @@ def run(args: argparse.Namespace) -> int:
                 row["speedup"] = direct_s / row["wall_s"] if row["wall_s"] > 0 else None
                 row["ideal_s"] = ideal_s(row, args.cost)
                 row["over_ideal"] = row["wall_s"] / row["ideal_s"] if row["ideal_s"] > 0 else None
+                fit_traj = ideal_s(row, args.cost, "decision_s")
+                row["over_ideal_fit_traj"] = row["wall_s"] / fit_traj if fit_traj > 0 else None
                 _say(_row_line(row))
                 rows.append(row)
     out = {
@@ -91,10 +95,14 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def ideal_s(row: dict[str, Any], cost_s: float) -> float:
+def ideal_s(row: dict[str, Any], cost_s: float, decisions: str = "loop_s") -> float:
     """The run's ideal wall time [s]: its exact calls spread evenly over the workers,
-    plus its decisions (refit + trajectory, on the loop): calls / workers x cost + decisions."""
-    return row["exact_calls"] / row["workers"] * cost_s + row["decision_s"]
+    plus its decisions: calls / workers x cost + decisions. ``decisions`` names the
+    row's decision time: ``loop_s``, all the loop did while not waiting for a result
+    (update, trajectory, error estimate, band, selection, journaling), or
+    ``decision_s``, the update and the surrogate trajectory only (the figure of the
+    runs before 2026-12-20)."""
+    return row["exact_calls"] / row["workers"] * cost_s + row[decisions]
 
 
 def _config(
@@ -123,12 +131,18 @@ def _row_line(row: dict[str, Any]) -> str:
     return (
         f"{row['mode']:5s} {row['workers']} workers: {row['wall_s']:.1f} s, "
         f"{row['exact_calls']} calls, {row['iterations']} iterations "
-        f"({row['decision_s']:.1f} s refit + trajectory), stop {row['stop_reason']}, "
+        f"({row['decision_s']:.1f} s refit + trajectory, {row['loop_s']:.1f} s loop), "
+        f"stop {row['stop_reason']}, load {row['load_start']:.1f}-{row['load_end']:.1f}, "
         f"err h {err.get('alt_mean_pct', float('nan')):.3f}% "
         f"M {err.get('mach_mean_pct', float('nan')):.3f}%, speedup {row['speedup']:.1f}x, "
         f"{row['over_ideal']:.2f}x the ideal {row['ideal_s']:.1f} s, "
-        f"below 0.01 % after {_seconds(row['time_to_accuracy_s'].get('0.01'))}"
+        f"below 0.01 % after {_seconds(row['time_to_accuracy_s'].get('0.01'))}, "
+        f"idle worker-s {_idle_line(row['idle_worker_s'])}"
     )
+
+
+def _idle_line(idle: dict[str, float]) -> str:
+    return " / ".join(f"{phase} {idle[phase]:.1f}" for phase in PHASES)
 
 
 def _seconds(value: float | None) -> str:
@@ -163,7 +177,8 @@ def _print_table(out: dict[str, Any]) -> None:
     print(
         f"{'mode':10s} {'workers':>7s} {'wall s':>8s} {'calls':>6s} {'iters':>6s} "
         f"{'fit+traj s':>10s} {'err h %':>8s} {'err M %':>8s} {'speedup':>8s} "
-        f"{'ideal s':>8s} {'/ideal':>7s} {'to 0.01 %':>9s}"
+        f"{'loop s':>7s} {'ideal s':>8s} {'/ideal':>7s} {'to 0.01 %':>9s} "
+        f"{'idle doe/decide/wait worker-s':>30s}"
     )
     for r in out["runs"]:
         err = r["error_vs_reference"] or {}
@@ -172,8 +187,9 @@ def _print_table(out: dict[str, Any]) -> None:
             f"{r['iterations']:6d} {r['decision_s']:10.1f} "
             f"{err.get('alt_mean_pct', float('nan')):8.3f} "
             f"{err.get('mach_mean_pct', float('nan')):8.3f} {r['speedup']:7.1f}x "
-            f"{r['ideal_s']:8.1f} {r['over_ideal']:6.2f}x "
-            f"{_seconds(r['time_to_accuracy_s'].get('0.01')):>9s}"
+            f"{r['loop_s']:7.1f} {r['ideal_s']:8.1f} {r['over_ideal']:6.2f}x "
+            f"{_seconds(r['time_to_accuracy_s'].get('0.01')):>9s} "
+            f"{_idle_line(r['idle_worker_s']):>30s}"
         )
     for n, gain in out["async_over_sync"].items():
         print(f"async vs sync with {n} workers: {gain:.2f}x faster")
@@ -205,10 +221,13 @@ def _one_run(args: argparse.Namespace) -> dict[str, Any]:
     procs = start_workers(n, endpoint, study_name, args.cost)
     marks: dict[str, float] = {"opened": time.perf_counter(), "decision_s": 0.0}
     history: list[tuple[float, float]] = []  # (time, headline error [%]) per iteration
+    samplers: list[PoolSampler] = []  # set up once the workers are connected
+    timers: list[WaitTimer] = []
 
     def progress(event: dict[str, Any]) -> None:
         if event.get("event") == "iteration":  # refit + surrogate trajectory, on the loop
             marks["decision_s"] += event["fit_s"] + event["trajectory_s"]
+            marks.setdefault("first_decision", time.perf_counter())
             if "alt_mean_pct" in event:
                 error = max(event["alt_mean_pct"], event["mach_mean_pct"])
                 history.append((time.perf_counter(), error))
@@ -220,7 +239,12 @@ def _one_run(args: argparse.Namespace) -> dict[str, Any]:
         deadline = time.monotonic() + CONNECT_TIMEOUT_S
         while len(dispatcher.snapshot().workers) < n and time.monotonic() < deadline:
             time.sleep(0.02)
+        timers.append(WaitTimer(study.evaluator))
+        study.evaluator = timers[0]
+        samplers.append(PoolSampler(dispatcher.running_count, timers[0].waiting.is_set))
+        samplers[0].start()
         marks["ready"] = time.perf_counter()
+        marks["load_start"] = os.getloadavg()[0]
 
     try:
         summary = serve_study(
@@ -233,16 +257,28 @@ def _one_run(args: argparse.Namespace) -> dict[str, Any]:
             on_progress=progress,
             on_ready=ready,
         )
-        wall = time.perf_counter() - marks["ready"]
+        end = time.perf_counter()
+        wall = end - marks["ready"]
     finally:
+        for sampler in samplers:
+            sampler.stop()
         stop_workers(procs)
         store.close()
+    idle = idle_breakdown(
+        samplers[0].samples, n, marks["ready"], end, marks.get("first_decision", end)
+    )
+    busy_worker_s = idle.pop("busy")
     return {
         "mode": args.mode,
         "workers": n,
         "wall_s": wall,
         "connect_wait_s": marks["ready"] - marks["opened"],
         "decision_s": marks["decision_s"],
+        "loop_s": wall - timers[0].wait_s,  # the loop not waiting for a result
+        "busy_worker_s": busy_worker_s,
+        "idle_worker_s": idle,
+        "load_start": marks["load_start"],
+        "load_end": os.getloadavg()[0],
         "exact_calls": summary.exact_calls,
         "failed_calls": summary.failed_calls,
         "iterations": summary.iterations,
@@ -271,7 +307,6 @@ def time_to_accuracy(history: list[tuple[float, float]], start: float) -> dict[s
 def main(argv: list[str] | None = None) -> int:
     """``python -m altraj.bench.speedup --one --mode M --workers N --tmp DIR``: one JSON line."""
     import logging
-    import os
 
     parser = argparse.ArgumentParser(prog="altraj.bench.speedup")
     add_arguments(parser)

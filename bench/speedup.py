@@ -76,8 +76,6 @@ def run(args: argparse.Namespace) -> int:
                 row["speedup"] = direct_s / row["wall_s"] if row["wall_s"] > 0 else None
                 row["ideal_s"] = ideal_s(row, args.cost)
                 row["over_ideal"] = row["wall_s"] / row["ideal_s"] if row["ideal_s"] > 0 else None
-                fit_traj = ideal_s(row, args.cost, "decision_s")
-                row["over_ideal_fit_traj"] = row["wall_s"] / fit_traj if fit_traj > 0 else None
                 _say(_row_line(row))
                 rows.append(row)
     out = {
@@ -95,14 +93,12 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def ideal_s(row: dict[str, Any], cost_s: float, decisions: str = "loop_s") -> float:
+def ideal_s(row: dict[str, Any], cost_s: float) -> float:
     """The run's ideal wall time [s]: its exact calls spread evenly over the workers,
-    plus its decisions: calls / workers x cost + decisions. ``decisions`` names the
-    row's decision time: ``loop_s``, all the loop did while not waiting for a result
-    (update, trajectory, error estimate, band, selection, journaling), or
-    ``decision_s``, the update and the surrogate trajectory only (the figure of the
-    runs before 2026-12-20)."""
-    return row["exact_calls"] / row["workers"] * cost_s + row[decisions]
+    plus its decisions (refit + trajectory, on the loop): calls / workers x cost +
+    decisions. Not a floor: a decision overlaps the jobs in flight, and the loop does
+    more than refit and fly (``loop_s``: selection, journaling, the snapshot)."""
+    return row["exact_calls"] / row["workers"] * cost_s + row["decision_s"]
 
 
 def _config(
@@ -223,11 +219,14 @@ def _one_run(args: argparse.Namespace) -> dict[str, Any]:
     history: list[tuple[float, float]] = []  # (time, headline error [%]) per iteration
     samplers: list[PoolSampler] = []  # set up once the workers are connected
     timers: list[WaitTimer] = []
+    left_idle: list[int] = []  # per iteration
 
     def progress(event: dict[str, Any]) -> None:
         if event.get("event") == "iteration":  # refit + surrogate trajectory, on the loop
             marks["decision_s"] += event["fit_s"] + event["trajectory_s"]
             marks.setdefault("first_decision", time.perf_counter())
+            if timers:  # workers this decision left without a job (after its dispatch)
+                left_idle.append(timers[0].idle_slots())
             if "alt_mean_pct" in event:
                 error = max(event["alt_mean_pct"], event["mach_mean_pct"])
                 history.append((time.perf_counter(), error))
@@ -263,6 +262,7 @@ def _one_run(args: argparse.Namespace) -> dict[str, Any]:
         for sampler in samplers:
             sampler.stop()
         stop_workers(procs)
+        selected = [len(it.selected_job_ids) for it in store.record.iterations]
         store.close()
     idle = idle_breakdown(
         samplers[0].samples, n, marks["ready"], end, marks.get("first_decision", end)
@@ -277,6 +277,8 @@ def _one_run(args: argparse.Namespace) -> dict[str, Any]:
         "loop_s": wall - timers[0].wait_s,  # the loop not waiting for a result
         "busy_worker_s": busy_worker_s,
         "idle_worker_s": idle,
+        "left_idle": left_idle,
+        "selected": selected,  # points per iteration
         "load_start": marks["load_start"],
         "load_end": os.getloadavg()[0],
         "exact_calls": summary.exact_calls,

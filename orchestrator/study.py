@@ -809,9 +809,10 @@ class Study:
         self, it: IterationRecord, k: int | None, room: int | None = None
     ) -> NDArray[np.float64]:
         """The strategy's pick among the candidates of ``it``: ``k`` points of its batch
-        rule, or (``k`` None) as many as it picks itself; the farthest candidate when it
-        picks none of at least one asked for; at most ``room``; re-trimmed where they
-        lie on the trajectory."""
+        rule, or (``k`` None) as many as it picks itself; topped up with the farthest
+        candidates to ``k`` (to one when ``k`` is None) when it picks fewer, so that no
+        asked-for slot idles while any candidate is new at all; at most ``room``;
+        re-trimmed where they lie on the trajectory."""
         t, z_k, variance = self._candidates(it)
         context = self._infill_context(it, z_k, variance)
         if k is None:
@@ -819,15 +820,19 @@ class Study:
         else:
             chosen = self.strategy.select_batch(context, k)
         chosen = np.asarray(chosen).reshape(-1, 6)
-        if len(chosen) == 0 and k != 0:
-            chosen = self._farthest(context)
+        missing = (1 if k is None else k) - len(chosen)
+        if missing > 0:
+            chosen = np.vstack([chosen, self._farthest(context, chosen, missing)])
         return self._on_trajectory(it, t, z_k, chosen[:room])
 
-    def _farthest(self, context: InfillContext) -> NDArray[np.float64]:
-        """The fallback when the strategy found nothing outside the duplicate radius:
-        the candidate farthest from the known points (a study is not 'exhausted' while
-        any candidate is new at all)."""
-        _, z = select_farthest(context.candidates, context.known, self.domain, context.dedup_tol)
+    def _farthest(
+        self, context: InfillContext, chosen: NDArray[np.float64], count: int
+    ) -> NDArray[np.float64]:
+        """The fallback when the strategy found fewer than asked outside the duplicate
+        radius: ``count`` candidates, greedily farthest from the known points and the
+        ones ``chosen`` (a study is not 'exhausted' while any candidate is new at all)."""
+        known = np.vstack([context.known, chosen])
+        _, z = select_farthest(context.candidates, known, self.domain, context.dedup_tol, count)
         return z
 
     def _progress_line(self, it: IterationRecord) -> dict[str, Any]:

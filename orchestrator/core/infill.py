@@ -195,19 +195,29 @@ def select_farthest(
     Z_known: NDArray[np.float64],
     domain: Domain,
     dedup_tol: Tolerance = DEDUP_TOL,
+    count: int = 1,
 ) -> Selection:
-    """The candidate farthest from every known point (``Z_known`` (n, 6)), in the
-    scaled distance of the duplicate test: the fallback when a strategy found no
-    candidate outside the duplicate radius, so that a study goes on while its budget
-    and stop rule say so (issue 11). Empty only when every candidate repeats a known
-    point exactly (scaled distance below :data:`DEDUP_TOL` / ``dedup_tol``)."""
+    """Up to ``count`` candidates, each the one farthest from every known point
+    (``Z_known`` (n, 6)) and the ones picked before it (greedy maximin), in the scaled
+    distance of the duplicate test: the fallback when a strategy found fewer candidates
+    outside the duplicate radius than asked for, so that a study goes on while its
+    budget and stop rule say so (issue 11) and idle workers get a job (issue 15).
+    Fewer only when every other candidate repeats a known or picked point exactly
+    (scaled distance below :data:`DEDUP_TOL` / ``dedup_tol``)."""
     z_k = _rows(z_k)
     if z_k.shape[0] == 0:
         return _selection(z_k, [])
-    d = _scaled_distance(domain.to_unit(z_k), domain.to_unit(_rows(Z_known)), dedup_tol)
-    k = int(np.argmax(d))
+    u = domain.to_unit(z_k)
+    d = _scaled_distance(u, domain.to_unit(_rows(Z_known)), dedup_tol)
     exact = DEDUP_TOL / np.max(np.broadcast_to(np.asarray(dedup_tol, float), (N_Z,)))
-    return _selection(z_k, [] if d[k] < exact else [k])
+    chosen: list[int] = []
+    for _ in range(count):
+        k = int(np.argmax(d))
+        if d[k] < exact:
+            break
+        chosen.append(k)
+        d = np.minimum(d, _scaled_distance(u, u[[k]], dedup_tol))
+    return _selection(z_k, chosen)
 
 
 def trajectory_candidates(

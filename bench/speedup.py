@@ -219,14 +219,14 @@ def _one_run(args: argparse.Namespace) -> dict[str, Any]:
     history: list[tuple[float, float]] = []  # (time, headline error [%]) per iteration
     samplers: list[PoolSampler] = []  # set up once the workers are connected
     timers: list[WaitTimer] = []
-    left_idle: list[int] = []  # per iteration
+    idle_slots: list[int] = []  # per iteration
 
     def progress(event: dict[str, Any]) -> None:
         if event.get("event") == "iteration":  # refit + surrogate trajectory, on the loop
             marks["decision_s"] += event["fit_s"] + event["trajectory_s"]
             marks.setdefault("first_decision", time.perf_counter())
-            if timers:  # workers this decision left without a job (after its dispatch)
-                left_idle.append(timers[0].idle_slots())
+            if timers:  # the decision's idle slots, before its points are sent
+                idle_slots.append(timers[0].idle_slots())
             if "alt_mean_pct" in event:
                 error = max(event["alt_mean_pct"], event["mach_mean_pct"])
                 history.append((time.perf_counter(), error))
@@ -277,7 +277,7 @@ def _one_run(args: argparse.Namespace) -> dict[str, Any]:
         "loop_s": wall - timers[0].wait_s,  # the loop not waiting for a result
         "busy_worker_s": busy_worker_s,
         "idle_worker_s": idle,
-        "left_idle": left_idle,
+        "idle_slots": idle_slots,
         "selected": selected,  # points per iteration
         "load_start": marks["load_start"],
         "load_end": os.getloadavg()[0],

@@ -264,6 +264,23 @@ def test_farthest_is_the_fallback_and_empty_only_for_exact_repeats() -> None:
     assert select_farthest(z_k, None, DOMAIN)[0].size == 1
 
 
+def test_farthest_tops_up_greedily_each_pick_counting_the_ones_before() -> None:
+    """count > 1: greedy maximin along a line of candidates; the second pick is the
+    far end from the first, not the first's neighbour (the one-at-a-time farthest)."""
+    from altraj.orchestrator.core.infill import select_farthest
+
+    line = np.linspace(0.1, 0.9, 9)[:, None] * np.ones(N_Z)  # a diagonal of the cube
+    z_k = DOMAIN.from_unit(line)
+    known = z_k[[0]]  # one end known
+    indices, _ = select_farthest(z_k, known, DOMAIN, 0.5, count=3)
+    assert indices[:2].tolist() == [8, 4]  # the far end, then the middle of the gap
+    assert indices[2] in (2, 6)  # then a middle of one of the two equal gaps
+    assert select_farthest(z_k, known, DOMAIN, 0.5, count=1)[0].tolist() == [8]
+    # asked for more than there are: every candidate not an exact repeat, once
+    many, _ = select_farthest(z_k, known, DOMAIN, 0.5, count=20)
+    assert sorted(many.tolist()) == list(range(1, 9))
+
+
 def test_candidates_follow_the_dense_trajectory_between_steps() -> None:
     from altraj.orchestrator.core.infill import trajectory_candidates
 

@@ -143,6 +143,40 @@ def test_async_mode_keeps_the_pool_full(reference):
         assert it.selected_z.shape[1] == N_Z
 
 
+@pytest.mark.parametrize("mode", ["sync-multi", "async"])
+def test_a_short_batch_is_topped_up_to_the_slots_asked_for(reference, mode):
+    """The strategy returns one point where k were asked for (as the gp batch does once
+    every candidate is inside the duplicate radius): the loop fills the other k - 1
+    slots with the farthest candidates instead of leaving those workers idle."""
+    k = 4
+    if mode == "async":
+        cfg, evaluator = config(infill={"mode": "async"}), LocalEvaluator(evaluate_point, slots=k)
+    else:
+        cfg = config(infill={"points_per_iteration": k})
+        evaluator = LocalEvaluator(evaluate_point)
+    cfg = cfg.model_copy(update={"stop": cfg.stop.model_copy(update={"budget": 40})})
+    study = Study(cfg, evaluator, reference=reference)
+    asked: list[int] = []
+
+    def one_point(context, count):
+        asked.append(count)
+        return context.candidates[:1]
+
+    study.strategy.select_batch = one_point
+    study.run()
+    batches = [it for it in study.record.iterations if it.selected_job_ids]
+    sent = [len(it.selected_job_ids) for it in batches]
+    assert len(sent) == len(asked)
+    # every batch the budget does not cut (room >= k: at most k in flight) is full
+    far = [
+        (n, a) for n, a, it in zip(sent, asked, batches, strict=True) if it.n_calls + 2 * k <= 40
+    ]
+    assert far and all(n == a for n, a in far)
+    assert max(sent) == k  # not 1
+    z = np.array([r.z for r in study.record.doe])
+    assert len(np.unique(z.round(9), axis=0)) == len(z)  # the top-up repeats no point
+
+
 def test_an_untrimmable_surrogate_still_gives_infill_points():
     """A DoE so poor that the GP mean of Cm has no trim at t = 0: the loop goes on,
     picks the initial flight condition, and recovers. (Which 4-point DoE is that poor

@@ -981,7 +981,11 @@ class Study:
 
     def _dispatch_infill(self, it: IterationRecord, points: NDArray[np.float64]) -> None:
         """Journal the iteration's infill points (after the re-evaluations of suspect
-        results, within the budget), record the iteration, then send them."""
+        results, within the budget), send them, then record the iteration. Sending
+        before the iteration's snapshot (a rewrite of the whole store, growing with the
+        iterations) lets the workers start while it is written; the points are
+        journaled before they are sent, and a kill between the two is what
+        :meth:`_register` already resumes from."""
         repeats, self._reevaluate = self._reevaluate, []
         room = max(self.config.stop.budget - self.calls - len(self.record.pending), 0)
         again = np.array([z for z, _ in repeats]).reshape(-1, 6)
@@ -991,8 +995,8 @@ class Study:
         mapping = self.record.extra.setdefault("reevaluations", {})
         for job_id, (_, original) in zip(it.selected_job_ids, repeats, strict=False):
             mapping[job_id] = original
-        self._append_iteration(it)
         self._send(it.selected_job_ids)
+        self._append_iteration(it)
 
     def _wait_for_idle_slot(self) -> int:
         """Block until the evaluator has an idle slot (its count) or a stop is requested (0)."""

@@ -177,6 +177,33 @@ def test_a_short_batch_is_topped_up_to_the_slots_asked_for(reference, mode):
     assert len(np.unique(z.round(9), axis=0)) == len(z)  # the top-up repeats no point
 
 
+class _SubmitWatch(LocalEvaluator):
+    """Notes, at each infill submit, how many iterations the store's snapshot holds."""
+
+    def __init__(self, path):
+        super().__init__(evaluate_point)
+        self.path, self.seen = path, []
+
+    def submit(self, job_id, z):
+        if job_id.startswith("it"):
+            self.seen.append((int(job_id[2:6]), len(load_study(self.path).iterations)))
+        super().submit(job_id, z)
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_infill_is_sent_before_its_iteration_is_snapshotted(tmp_path, mode):
+    """The snapshot rewrites the whole store; the workers need not wait for it: when a
+    point of iteration i goes out, the snapshot holds iterations 0..i-1 only (the point
+    itself is in the journal, which a resume reads)."""
+    cfg = config(infill={"mode": mode}, stop={"budget": 26})
+    path = tmp_path / "s.h5"
+    store = StudyStore.create(path, new_record(cfg))
+    evaluator = _SubmitWatch(path)
+    Study(cfg, evaluator, store=store).run()
+    store.close()
+    assert evaluator.seen and all(held == i for i, held in evaluator.seen)
+
+
 def test_an_untrimmable_surrogate_still_gives_infill_points():
     """A DoE so poor that the GP mean of Cm has no trim at t = 0: the loop goes on,
     picks the initial flight condition, and recovers. (Which 4-point DoE is that poor

@@ -225,7 +225,7 @@ def _one_run(args: argparse.Namespace) -> dict[str, Any]:
         if event.get("event") == "iteration":  # refit + surrogate trajectory, on the loop
             marks["decision_s"] += event["fit_s"] + event["trajectory_s"]
             marks.setdefault("first_decision", time.perf_counter())
-            if timers:  # the decision's idle slots, before its points are sent
+            if timers:  # idle slots once the iteration's points are queued (none left)
                 idle_slots.append(timers[0].idle_slots())
             if "alt_mean_pct" in event:
                 error = max(event["alt_mean_pct"], event["mach_mean_pct"])

@@ -11,7 +11,10 @@ Each run is a child process (``python -m altraj.bench.speedup --one ...``) set u
 orchestrator (:func:`altraj.orchestrator.service.serve_study`) opens an embedded router
 on 127.0.0.1 and a free port (never fork after ``zenoh.open``). The wall time
 is counted from the moment every worker is connected to the study's end; the
-wait for the connections is reported apart.
+wait for the connections is reported apart. Next to it: the loop's time not waiting
+for a result (``loop_s``), the idle worker-seconds by what the loop was doing
+(:mod:`altraj.bench.pool_use`), the points and idle slots per iteration, and the
+1-min load average at the run's start and end.
 """
 
 from __future__ import annotations

@@ -56,3 +56,8 @@ def test_bench_speedup_tiny() -> None:
         assert 20 <= row["exact_calls"] <= 24, row
         assert row["wall_s"] > 0 and row["iterations"] >= 1
         assert row["error_vs_reference"] is not None
+        # every worker-second of the run is busy or idle in one phase (10 ms samples)
+        spent = row["busy_worker_s"] + sum(row["idle_worker_s"].values())
+        assert abs(spent - 2 * row["wall_s"]) < 0.1, row
+        assert 0 <= row["loop_s"] <= row["wall_s"] and row["load_start"] >= 0
+        assert len(row["selected"]) == len(row["idle_slots"]) == row["iterations"]

@@ -78,7 +78,7 @@ def test_mixture_draws_are_truncated_to_the_bounds_not_piled_on_them():
     lo, hi = bank.bounds[:6, 0], bank.bounds[:6, 1]
     assert np.any(bank.theta[:, :6] >= hi - 1e-6)  # the case: some length scale at its bound
     mixture = hyperparameter_mixture(bank, X, Y, 32, rng)
-    thetas = np.stack([b.theta[:, :6] for b in mixture.banks])
+    thetas = mixture.thetas[:, :, :6]
     assert np.all((thetas >= lo) & (thetas <= hi))
     on_bound = np.isclose(thetas, hi, rtol=0.0, atol=1e-9) | np.isclose(thetas, lo, atol=1e-9)
     at_fit = np.isclose(thetas, bank.theta[None, :, :6], rtol=0.0, atol=1e-12)

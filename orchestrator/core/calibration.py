@@ -45,6 +45,11 @@ from altraj.orchestrator.core.gp import (
     log_marginal_likelihood,
     squared_differences,
 )
+from altraj.orchestrator.core.stacked_gp import (
+    StackedFactors,
+    factorise,
+    mixture_moments,
+)
 
 Array = NDArray[np.float64]
 
@@ -73,13 +78,21 @@ def _standardised(bank: GPBank, y: Array) -> Array:
 
 @dataclass(frozen=True)
 class HyperparameterMixture:
-    """The bank conditioned at K hyperparameter draws on its training set (z, y),
-    with self-normalised importance weights (K, 4) per output (each column sums to 1)."""
+    """The fitted ``bank``'s GPs at K hyperparameter draws on its training set (z, y):
+    ``factors`` per output (4 stacks of K, :class:`~altraj.orchestrator.core.stacked_gp.
+    StackedFactors`), with self-normalised importance weights (K, 4) per output (each
+    column sums to 1)."""
 
-    banks: list[GPBank]
+    bank: GPBank
+    factors: tuple[StackedFactors, ...]
     weights: Array
     z: Array
     y: Array
+
+    @property
+    def thetas(self) -> Array:
+        """(K, 4, N_THETA) the draws' hyperparameters."""
+        return np.stack([f.theta for f in self.factors], axis=1)
 
     @property
     def effective_draws(self) -> Array:
@@ -90,20 +103,20 @@ class HyperparameterMixture:
         """``m`` banks conditioned on the training set, each output's hyperparameters drawn by its
         weights (importance resampling): equally weighted draws of the mixture, for
         sample trajectories."""
-        thetas = np.stack([b.theta for b in self.banks])  # (K, 4, N_THETA)
+        thetas = self.thetas  # (K, 4, N_THETA)
         picks = np.stack(
-            [rng.choice(len(self.banks), size=m, p=self.weights[:, j]) for j in range(N_Y)],
+            [rng.choice(len(thetas), size=m, p=self.weights[:, j]) for j in range(N_Y)],
             axis=1,
         )
         chosen = thetas[picks, np.arange(N_Y)[None, :]]  # (m, 4, N_THETA)
-        return [_conditioned(self.banks[0], self.z, self.y, theta)[0] for theta in chosen]
+        return [_conditioned(self.bank, self.z, self.y, theta) for theta in chosen]
 
 
-def _conditioned(bank: GPBank, z: Array, y: Array, theta: Array) -> tuple[GPBank, Array]:
-    """A copy of ``bank`` conditioned on (z, y) at theta (4, N_THETA), and its (4,) LML."""
+def _conditioned(bank: GPBank, z: Array, y: Array, theta: Array) -> GPBank:
+    """A copy of ``bank`` conditioned on (z, y) at theta (4, N_THETA)."""
     clone = copy.copy(bank)
-    summaries = clone.condition(z, y, theta)
-    return clone, np.array([s.log_marginal_likelihood for s in summaries])
+    clone.condition(z, y, theta)
+    return clone
 
 
 def hyperparameter_mixture(
@@ -147,42 +160,54 @@ def _mixture(
     free = [k for k in range(N_THETA) if k != IDX_LOG_NOISE]
     draws = np.repeat(theta[None], n_draws, axis=0)
     log_q = np.zeros((n_draws, N_Y))
-    for j in range(N_Y):
-        _, g0 = log_marginal_likelihood(theta[j], sq_diff, y_std[:, j], bank.kernel)
-        H = np.empty((len(free), len(free)))
-        for a, k in enumerate(free):
-            shifted = theta[j].copy()
-            shifted[k] += HESSIAN_STEP
-            g = log_marginal_likelihood(shifted, sq_diff, y_std[:, j], bank.kernel)[1]
-            H[:, a] = -(g[free] - g0[free]) / HESSIAN_STEP
+    for j in range(N_Y):  # H by forward differences: the fit and one step per free parameter
+        stencil = np.repeat(theta[j][None], 1 + len(free), axis=0)
+        stencil[1 + np.arange(len(free)), free] += HESSIAN_STEP
+        g = np.array(
+            [log_marginal_likelihood(t, sq_diff, y_std[:, j], bank.kernel)[1] for t in stencil]
+        )
+        H = -(g[1:, free] - g[0, free]).T / HESSIAN_STEP
         w, V = np.linalg.eigh(0.5 * (H + H.T))
         sd = np.minimum(PROPOSAL_WIDENING / np.sqrt(np.maximum(w, MAX_LOG_SD**-2)), MAX_LOG_SD)
         u = _inside_draws(theta[j, free], sd, V, lo[free], hi[free], n_draws, rng)
         draws[:, j, free] = theta[j, free] + (u * sd) @ V.T
         log_q[:, j] = -0.5 * np.sum(u**2, axis=1)
-    banks, lml = zip(*(_conditioned(bank, z, y, t) for t in draws), strict=True)
-    log_w = np.array(lml) - log_q
+    factors = tuple(factorise(draws[:, j], sq_diff, y_std[:, j], bank.kernel) for j in range(N_Y))
+    log_w = np.column_stack([f.log_marginal_likelihood for f in factors]) - log_q
     log_w -= log_w.max(axis=0)
     weights = np.exp(log_w)
-    return HyperparameterMixture(list(banks), weights / weights.sum(axis=0), z, y)
+    return HyperparameterMixture(bank, factors, weights / weights.sum(axis=0), z, y)
 
 
 def mixture_covariance(bank: GPBank, mixture: HyperparameterMixture | None, z: Array) -> Array:
     """(4, m, m) covariance of the mixture predictive about ``bank``'s mean at z (m, 6),
-    original units (module docstring); no mixture gives the plug-in covariance."""
+    original units (module docstring); no mixture gives the plug-in covariance. Draw
+    k's GP j is evaluated only where its weight for j is at least
+    :data:`NEGLIGIBLE_WEIGHT` (weights renormalised over those)."""
     if mixture is None:
         return bank.predict_covariance(z)
     mean = bank.predict_mean(z)
-    out = np.zeros((N_Y, len(z), len(z)))
+    u = bank.domain.to_unit(np.atleast_2d(z))
+    draws = mixture.bank  # the draws' training set and output standardisation
+    x, y_mean, y_scale = draws.training_inputs, draws.output_mean, draws.output_scale
     weights = np.where(mixture.weights >= NEGLIGIBLE_WEIGHT, mixture.weights, 0.0)
     weights /= weights.sum(axis=0)
-    for j in range(N_Y):  # per output: a draw's GP j only where its weight for j counts
-        for b, w in zip(mixture.banks, weights[:, j], strict=True):
-            if w > 0.0:
-                mu, C = b.predict_output_moments(z, j)
-                d = mu - mean[:, j]
-                out[j] += w * (C + np.outer(d, d))
-    return out
+    with blas_policy():
+        return np.stack(
+            [
+                mixture_moments(
+                    mixture.factors[j],
+                    weights[:, j],
+                    x,
+                    u,
+                    y_mean[j],
+                    y_scale[j],
+                    mean[:, j],
+                    bank.kernel,
+                )
+                for j in range(N_Y)
+            ]
+        )
 
 
 def fit_warnings(bank: GPBank, gradient: Array | None = None) -> list[str]:

@@ -218,6 +218,11 @@ def summarise(studies: list[StudyRows], config: StudyConfig, level: float) -> di
     mixture_ratio = [
         r.mixture_s / r.trajectory_s for r in rows if r.mixture_s and r.trajectory_s > 0
     ]
+    with_draws = [  # issue 12's target: the estimate and the draws it needs, per iteration
+        (r.error_s + r.mixture_s) / r.trajectory_s
+        for r in rows
+        if r.mixture_s and r.trajectory_s > 0
+    ]
     return {
         "nominal": level,
         "coverage": _coverage(overall) | {p: _coverage(v) for p, v in phases.items()},
@@ -243,6 +248,9 @@ def summarise(studies: list[StudyRows], config: StudyConfig, level: float) -> di
             "band_over_trajectory_median": float(np.median(band_ratio)) if band_ratio else None,
             "mixture_over_trajectory_median": (
                 float(np.median(mixture_ratio)) if mixture_ratio else None
+            ),
+            "estimate_and_mixture_over_trajectory_median": (
+                float(np.median(with_draws)) if with_draws else None
             ),
             "trajectory_s_median": float(np.median([r.trajectory_s for r in rows])),
             "error_s_median": float(np.median([r.error_s for r in rows])),
@@ -305,6 +313,7 @@ def _ratio_note(cost: dict[str, Any]) -> str:
         f", {name} {cost[key]:.2f}x"
         for name, key in (
             ("mixture draws", "mixture_over_trajectory_median"),
+            ("estimate + draws", "estimate_and_mixture_over_trajectory_median"),
             ("band", "band_over_trajectory_median"),
         )
         if cost.get(key) is not None

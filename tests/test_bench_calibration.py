@@ -18,6 +18,10 @@ def test_calibration_bench_json(capsys, tmp_path):
     assert cov["iterations"] > 0 and 0.0 <= cov["alt"] <= 1.0 and 0.0 <= cov["mach"] <= 1.0
     assert doc["error_stop"]["studies"] == 1 and doc["cost"]["estimate_over_trajectory_median"] > 0
     assert doc["cost"]["mixture_over_trajectory_median"] > 0  # the default draws are on
+    cost = doc["cost"]  # each row's sum exceeds both its terms, so the medians do too
+    assert cost["estimate_and_mixture_over_trajectory_median"] >= max(
+        cost["estimate_over_trajectory_median"], cost["mixture_over_trajectory_median"]
+    )
     row = doc["studies"][0]["rows"][-1]
     assert row["estimated_pct"][0] > 0 and row["true_pct"][0] > 0
     assert json.loads((tmp_path / "c.json").read_text())["seeds"] == 1

@@ -34,8 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import solve_triangular
-from scipy.linalg.lapack import dpotrs
+from scipy.linalg.lapack import dpotrs, dtrtrs
 from scipy.spatial.distance import cdist
 
 from altraj.common.domain import N_Z
@@ -69,17 +68,19 @@ def factorise(theta: Array, sq_diff: Array, y: Array, kernel: StationaryKernel) 
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     b, n = theta.shape[0], y.shape[0]
     rows, cols = np.tril_indices(n)
-    s = (kernel.distance_factor * np.exp(-2.0 * theta[:, :N_Z])) @ sq_diff[:, rows * n + cols]
+    lower = rows * n + cols  # flat indices of the lower triangle
+    s = (kernel.distance_factor * np.exp(-2.0 * theta[:, :N_Z])) @ sq_diff[:, lower]
     K = np.zeros((b, n, n))
-    K[:, rows, cols] = np.exp(theta[:, IDX_LOG_SIGNAL])[:, None] * kernel.profile(s)
-    K[:, np.arange(n), np.arange(n)] += np.exp(theta[:, IDX_LOG_NOISE])[:, None]
+    flat = K.reshape(b, n * n)
+    flat[:, lower] = np.exp(theta[:, IDX_LOG_SIGNAL])[:, None] * kernel.profile(s)
+    flat[:, :: n + 1] += np.exp(theta[:, IDX_LOG_NOISE])[:, None]
     try:
         chol, jitter = np.linalg.cholesky(K), np.zeros(b)
     except np.linalg.LinAlgError:  # one of them needs jitter: the bank's ladder, one by one
         pairs = [_cholesky(k) for k in K]
         chol = np.stack([np.tril(L) for L, _ in pairs])
         jitter = np.array([j for _, j in pairs])
-    alpha = np.stack([dpotrs(L, y, lower=1)[0] for L in chol])
+    alpha = np.stack([dpotrs(L.T, y, lower=0)[0] for L in chol])  # L.T: LAPACK order
     log_det = np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
     lml = -0.5 * (alpha @ y) - log_det - 0.5 * n * _LOG_2PI
     return StackedFactors(theta, chol, alpha, jitter, lml)
@@ -98,17 +99,30 @@ def mixture_moments(
     """(m, m) sum_b w_b [C_b(u) + (mu_b(u) - centre) (mu_b(u) - centre)^T] over the rows
     b of ``factors`` with ``weights`` (B,) > 0: the mixture covariance about ``centre``
     (m,) at unit-cube points u (m, 6), original units (training inputs x (n, 6), outputs
-    standardised by y_mean and y_std). Module docstring for C_b and mu_b."""
-    m = u.shape[0]
-    out = np.zeros((m, m))
-    for k in np.flatnonzero(weights > 0.0):
+    standardised by y_mean and y_std). Module docstring for C_b and mu_b.
+
+    Per weighted draw the cross and self kernels (``cdist``: the m x m profile of one
+    draw stays in cache, where one pass over all draws' did not) and one triangular
+    solve (LAPACK ``trtrs``); the sum over draws of V_b^T V_b and of the mean offsets'
+    outer products as one product each (G^T G of the stacked sqrt(w_b) V_b)."""
+    active = np.flatnonzero(weights > 0.0)
+    m, n = u.shape[0], x.shape[0]
+    latent = np.zeros((m, m))
+    G = np.empty((len(active), n, m))
+    offsets = np.empty((len(active), m))
+    for a, k in enumerate(active):
         theta = factors.theta[k]
         scale = np.sqrt(kernel.distance_factor) * np.exp(-theta[:N_Z])
         signal = np.exp(theta[IDX_LOG_SIGNAL])
         us, xs = u * scale, x * scale
         cross = kernel.profile(cdist(us, xs, "sqeuclidean"))  # (m, n)
-        d = y_mean + y_std * signal * (cross @ factors.alpha[k]) - centre
-        V = solve_triangular(factors.chol[k], signal * cross.T, lower=True, check_finite=False)
-        cov = signal * kernel.profile(cdist(us, us, "sqeuclidean")) - V.T @ V
-        out += weights[k] * (cov * y_std**2 + np.outer(d, d))
-    return out
+        offsets[a] = y_mean + y_std * signal * (cross @ factors.alpha[k]) - centre
+        G[a], info = dtrtrs(factors.chol[k].T, signal * cross.T, lower=0, trans=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"singular factor of draw {k}")
+        latent += (weights[k] * signal) * kernel.profile(cdist(us, us, "sqeuclidean"))
+    root_w = np.sqrt(weights[active])
+    G_flat = (G * root_w[:, None, None]).reshape(-1, m)
+    latent -= G_flat.T @ G_flat
+    weighted = offsets * root_w[:, None]
+    return latent * y_std**2 + weighted.T @ weighted

@@ -134,3 +134,19 @@ def test_mixture_covariance_equals_the_mixture_recomputed_from_conditioned_banks
         weights_lml,
         rtol=1e-7,
     )
+
+
+def test_the_mixture_keeps_its_training_set_when_the_bank_is_refitted():
+    """The study refits its bank in place at the next iteration; a mixture drawn before
+    must keep describing the training set it was drawn on."""
+    rng = np.random.default_rng(4)
+    x, y = training_set(rng, 24)
+    bank = fitted_bank(x, y)
+    frozen = copy.copy(bank)
+    mixture = hyperparameter_mixture(bank, x, y, 8, rng)
+    u = rng.uniform(size=(5, 6))
+    before = mixture_covariance(frozen, mixture, u)
+    x2, y2 = training_set(rng, 6)
+    bank.fit(np.vstack([x, x2]), np.vstack([y, y2]))
+    assert mixture.bank.n_train == 24
+    assert np.array_equal(mixture_covariance(frozen, mixture, u), before)

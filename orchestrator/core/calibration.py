@@ -176,7 +176,8 @@ def _mixture(
     log_w = np.column_stack([f.log_marginal_likelihood for f in factors]) - log_q
     log_w -= log_w.max(axis=0)
     weights = np.exp(log_w)
-    return HyperparameterMixture(bank, factors, weights / weights.sum(axis=0), z, y)
+    snapshot = copy.copy(bank)  # a later fit of ``bank`` replaces its posterior, not this one's
+    return HyperparameterMixture(snapshot, factors, weights / weights.sum(axis=0), z, y)
 
 
 def mixture_covariance(bank: GPBank, mixture: HyperparameterMixture | None, z: Array) -> Array:

@@ -310,8 +310,10 @@ class StallRule:
     variances] that improves the best LML by at most ``gain`` [nats]. On a stall the
     run restarts from the best theta with a fresh quasi-Newton memory (what L-BFGS-B
     itself does when a line search fails), and ends on a stall with no gain of more
-    than ``gain`` since the previous one (where L-BFGS-B would report an abnormal
-    line-search termination after up to 2 x 20 evaluations).
+    than ``gain`` since the previous one, or before the run has left the point it
+    started from (its memory was empty: a restart would retrace it, and L-BFGS-B
+    too gives up there), where L-BFGS-B would report an abnormal line-search
+    termination after up to 2 x 20 evaluations.
 
     Why: L-BFGS-B's own tests are relative to |LML| (ftol) or on the gradient
     (gtol), and at a few hundred points both lie below the LML's rounding noise: at
@@ -399,8 +401,9 @@ def _maximise_lml(
                 minimize(objective, x, jac=True, method="L-BFGS-B", bounds=bounds, options=options)
                 break
             except _Stalled:
-                if objective.best_lml <= at_last_stall + cast(StallRule, stall).gain:
-                    break
+                gain = objective.best_lml - at_last_stall
+                if gain <= cast(StallRule, stall).gain or np.array_equal(objective.best_theta, x):
+                    break  # no gain, or no step: a restart from x would retrace this run
                 x, at_last_stall = objective.best_theta, objective.best_lml
         evaluations += objective.evaluations
         if objective.best_lml > best_lml:

@@ -61,6 +61,14 @@ class StudyKeys:
         return f"{self.root}/progress"
 
     @property
+    def finished(self) -> str:
+        """Pub/sub (orchestrator puts, workers subscribe): the study's end, one message.
+
+        Its own key so that a worker, which needs only this, is not sent every
+        progress event (three per job) just to wait for the last one."""
+        return f"{self.root}/finished"
+
+    @property
     def status(self) -> str:
         """Queryable (orchestrator): the current status snapshot."""
         return f"{self.root}/status"

@@ -180,6 +180,15 @@ class Progress(Message):
     data: dict[str, JsonValue] = Field(default_factory=dict)
 
 
+class Finished(Message):
+    """The study has ended (put on the finished key, may be lost): ``reason`` is its stop
+    reason (``"stopped"``: a stop on request, which ``--resume`` may continue)."""
+
+    kind: Literal["finished"] = "finished"
+    study: Name
+    reason: str = Field(max_length=MAX_MESSAGE_CHARS)
+
+
 class WorkerStatus(BaseModel):
     """One live worker as the dispatcher sees it."""
 

@@ -137,8 +137,8 @@ GRANTS: dict[str, tuple[_Grant, ...]] = {
         ("ingress", ("query",), ("jobs", "results", "leases")),
         ("egress", ("reply",), ("jobs", "results", "leases")),
         ("ingress", ("liveliness_token",), ("workers/*",)),
-        ("ingress", ("declare_subscriber",), ("cancel/*",)),
-        ("egress", ("put",), ("cancel/*",)),
+        ("ingress", ("declare_subscriber",), ("cancel/*", "finished")),
+        ("egress", ("put",), ("cancel/*", "finished")),
     ),
     "monitors": _READ_ONLY,
     "operators": (

@@ -42,8 +42,9 @@ interleave (the protocol logic is sequential); ``record`` may take its time (e.g
 an fsync) without blocking the Zenoh session: the results that arrive meanwhile
 wait on the channel and form the next group commit. :meth:`Dispatcher.submit` and the counters are
 safe to call from any thread. Progress events are encoded and put only while a
-subscriber matches the progress key (their ``seq`` still counts every event).
-The caller opens and closes the session.
+subscriber matches the progress key (their ``seq`` still counts every event); the
+study's end also goes on a key of its own (:meth:`Dispatcher.announce_finished`), so
+workers need not subscribe to progress. The caller opens and closes the session.
 """
 
 from __future__ import annotations
@@ -74,6 +75,7 @@ from altraj.common.messages import (
     Control,
     ControlReply,
     DispatcherStatus,
+    Finished,
     Job,
     JobRequest,
     LeaseCheck,
@@ -419,6 +421,16 @@ class Dispatcher:
         with self._publish_lock:  # never while close() undeclares the publisher
             if not self._closed:
                 publisher.put(message.encode())
+
+    def announce_finished(self, reason: str) -> None:
+        """The study has ended (``reason``: its stop reason): a ``finished`` progress
+        event for monitors and a :class:`~altraj.common.messages.Finished` put on the
+        finished key, the only key workers listen to for it (pub/sub, may be lost)."""
+        self.publish_progress({"event": "finished", "reason": reason})
+        message = Finished(study=self.keys.study, reason=reason[:MAX_MESSAGE_CHARS]).encode()
+        with self._publish_lock:  # never while close() undeclares the session's entities
+            if not self._closed:
+                self._session.put(self.keys.finished, message)
 
     # -- the dispatcher thread -----------------------------------------------------
 

@@ -91,7 +91,7 @@ def serve_study(
         if on_ready is not None:
             on_ready(study)
         summary = study.run()
-        dispatcher.publish_progress({"event": "finished", "reason": summary.stop_reason})
+        dispatcher.announce_finished(summary.stop_reason)
         return summary
 
 

@@ -78,7 +78,7 @@ class LeaseWatch:
         self._lock = threading.Lock()
         self._current: Watched | None = None
         self._closed = threading.Event()
-        self._wake = threading.Event()  # a job started or ended, or close()
+        self._wake = threading.Event()  # close()
         self._subscriber = session.declare_subscriber(keys.cancel(worker_id), self._on_put)
         self._thread = threading.Thread(target=self._run, name="altraj-lease-watch", daemon=True)
         self._thread.start()
@@ -89,13 +89,11 @@ class LeaseWatch:
         watched = Watched(job, time.monotonic() + self.check_s)
         with self._lock:
             self._current = watched
-        self._wake.set()
-        try:
+        try:  # the thread is not woken: see _run
             yield watched
         finally:
             with self._lock:
                 self._current = None
-            self._wake.set()
 
     def close(self) -> None:
         """Stop the checks and the subscription."""
@@ -113,11 +111,17 @@ class LeaseWatch:
         self._revoke(cancel)
 
     def _run(self) -> None:
+        """Check the running job's lease when its ``next_check`` comes. A job's start
+        does not wake this thread (two thread wake-ups a job would cost as much as the
+        rest of a short job's protocol): idle, it looks again every ``check_s``, and a
+        job that started meanwhile has its first check ``check_s`` after its start,
+        never sooner than the thread's next look, so it is checked on time."""
         while not self._closed.is_set():
             with self._lock:
                 watched = self._current
-            delay = None if watched is None else watched.next_check - time.monotonic()
-            if delay is None or delay > 0:
+            now = time.monotonic()
+            delay = self.check_s if watched is None else watched.next_check - now
+            if delay > 0:
                 self._wake.wait(delay)
                 self._wake.clear()  # the state is read again before any wait
                 continue

@@ -15,7 +15,7 @@ Signals: the first SIGTERM/SIGINT finishes the current job, sends its result and
 exits; a second one abandons the job (the token disappears, the orchestrator
 re-queues it). ``--drain`` exits once an orchestrator answers that it has no job to
 give (it waits for the study to be served first); without ``--stay`` the worker exits
-after the study's ``finished`` progress event (not after a stop on request, which
+when the study's end is put on ``altraj/<study>/finished`` (not after a stop on request, which
 ``--resume`` may continue). One line on stderr on connect and on exit (``--quiet``:
 none); ``-v`` logs one line per job.
 ``--processes N`` runs N independent worker processes (altraj.worker.pool).
@@ -47,11 +47,11 @@ from altraj.common.messages import (
     MAX_MESSAGE_CHARS,
     Ack,
     Failure,
+    Finished,
     Job,
     JobRequest,
     MessageError,
     NoJob,
-    Progress,
     Result,
     Status,
     decode,
@@ -213,7 +213,7 @@ class Worker:
         self.jobs_cancelled = 0
         self._watch: LeaseWatch | None = None
         self._adapter_checked = False
-        self.finished_reason = ""  # set when the study's "finished" event arrives
+        self.finished_reason = ""  # set when the study's end arrives on the finished key
 
     def run(self) -> int:
         """Serve jobs until stopped (or, with drain, until no job is given); returns 0.
@@ -289,23 +289,23 @@ class Worker:
             print(line, file=sys.stderr, flush=True)
 
     def _watch_for_the_end(self) -> zenoh.Subscriber | None:
-        """Subscribe to the study's progress: its ``finished`` event stops this worker
-        after its current job (unless ``stay``, or the study was only stopped on
-        request and may be resumed)."""
+        """Subscribe to the study's finished key (not to its progress: three events a
+        job): the end stops this worker after its current job (unless ``stay``, or the
+        study was only stopped on request and may be resumed)."""
         if self.options.stay:
             return None
 
-        def on_progress(sample: zenoh.Sample) -> None:
+        def on_finished(sample: zenoh.Sample) -> None:
             try:
-                event = decode(Progress, sample.payload.to_bytes())
-            except MessageError:
+                finished = decode(Finished, sample.payload.to_bytes())
+            except MessageError as exc:
+                log.warning("unreadable finished message: %s", exc.reason)
                 return
-            reason = str(event.data.get("reason", ""))
-            if event.event == "finished" and reason != "stopped":
-                self.finished_reason = reason or "finished"
+            if finished.reason != "stopped":
+                self.finished_reason = finished.reason or "finished"
                 self.stop.set()
 
-        return self.session.declare_subscriber(self.keys.progress, on_progress)
+        return self.session.declare_subscriber(self.keys.finished, on_finished)
 
     def _bind_vehicle(self) -> bool:
         """Give an adapter with a ``use_vehicle`` hook the study's vehicle, read from the

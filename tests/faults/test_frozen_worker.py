@@ -47,5 +47,5 @@ def test_frozen_worker_job_reruns_and_its_late_result_is_not_recorded(
     ends = [e for e in faults.evaluations_log() if e["event"] == "end" and e["job_id"] == job_id]
     assert sorted(e["pid"] for e in ends) == sorted([frozen.pid, faults.workers["steady"].pid])
     # it survived and went back to work (running, or gone with exit status 0 once the
-    # study's "finished" event reached it)
+    # study's end (the finished key) reached it)
     assert frozen.poll() in (None, 0)

@@ -44,7 +44,7 @@ def test_orchestrator_killed_and_resumed_recomputes_nothing(
         ]
         assert again == [], f"finished before a kill, evaluated after it: {again}"
     # the same processes all along: still running, or gone with status 0 after the
-    # study's "finished" event (a worker leaves with its study unless --stay)
+    # study's end on its finished key (a worker leaves with its study unless --stay)
     assert all(w.poll() in (None, 0) for w in workers)
     ran_after_last = [e for e in faults.evaluations_log() if e["time"] > restarts[-1][0]]
     assert {e["pid"] for e in ran_after_last} <= {w.pid for w in workers}

@@ -36,7 +36,7 @@ def test_standalone_router_killed_twice_under_the_study(faults: FaultCluster) ->
     assert_invariants(faults.store, faults.evaluations)
     assert summary["exact_calls"] == 24
     # the same processes all along: still running, or gone with status 0 after the
-    # study's "finished" event (a worker leaves with its study unless --stay)
+    # study's end on its finished key (a worker leaves with its study unless --stay)
     assert all(w.poll() in (None, 0) for w in workers)
     assert len(faults.runs) == 1  # the orchestrator was never restarted
 

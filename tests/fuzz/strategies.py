@@ -21,6 +21,7 @@ from altraj.common.messages import (
     ControlReply,
     DispatcherStatus,
     Failure,
+    Finished,
     Job,
     JobRequest,
     LeaseCheck,
@@ -62,6 +63,7 @@ VALID: dict[type[Message], Message] = {
     Cancel: Cancel(job_id="j0", lease_id="e.1", reason="job j0 already done"),
     LeaseCheck: LeaseCheck(job_id="j0", lease_id="e.1", worker_id="w1"),
     LeaseLive: LeaseLive(job_id="j0", lease_id="e.1"),
+    Finished: Finished(study="s1", reason="budget"),
 }
 FAILED_RESULT = Result(
     job_id="j0", lease_id="e.1", worker_id="w1", attempt=1, z=Z, wall_s=0.1,

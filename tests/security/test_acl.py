@@ -25,6 +25,7 @@ from altraj.common.messages import (
     Control,
     ControlReply,
     DispatcherStatus,
+    Finished,
     JobRequest,
     LeaseCheck,
     Progress,
@@ -221,6 +222,73 @@ def test_only_a_worker_checks_leases_and_hears_cancels(
         subscriber.undeclare()
 
 
+def test_only_the_orchestrator_announces_the_end_and_only_workers_hear_it(
+    kind: str, pki: Pki, dictionary: Path, serve: ServeFn, sessions: list[zenoh.Session]
+) -> None:
+    """The study's end travels on its own key (workers do not read progress): the
+    worker role may subscribe to it, not put on it; a monitor does not hear it there."""
+    served = serve(_router(kind, pki, dictionary), tls=kind == "certificate")
+    worker = _client(served, sessions, **_identity(kind, "worker", pki))
+    monitor = _client(served, sessions, **_identity(kind, "monitor", pki))
+    heard: dict[str, list[Finished]] = {"worker": [], "monitor": []}
+    subscribers = [
+        session.declare_subscriber(
+            KEYS.finished,
+            lambda s, who=who: heard[who].append(decode(Finished, s.payload.to_bytes())),
+        )
+        for who, session in (("worker", worker), ("monitor", monitor))
+    ]
+    time.sleep(SETTLE_S)
+    forger = _client(served, sessions, **_identity(kind, "worker", pki))
+    forger.put(KEYS.finished, Finished(study=STUDY, reason="forged").encode())
+    time.sleep(SETTLE_S)
+    assert heard == {"worker": [], "monitor": []}, "a worker announced the end"
+    served.dispatcher.announce_finished("budget")
+    wait_for(lambda: len(heard["worker"]) == 1, 5, "the worker hears the end")
+    assert heard["worker"][0].reason == "budget"
+    time.sleep(SETTLE_S)
+    assert heard["monitor"] == [], "a monitor subscribed to the finished key"
+    for subscriber in subscribers:
+        subscriber.undeclare()
+
+
+def test_authorised_worker_leaves_when_the_study_finishes(
+    kind: str,
+    pki: Pki,
+    dictionary: Path,
+    serve: ServeFn,
+    cluster: Cluster,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A worker process (no --drain, no --stay) under the ACL serves the jobs and
+    exits 0 on the study's end (the worker role could never read progress, where the
+    end used to be announced)."""
+    served = serve(_router(kind, pki, dictionary), jobs=2, tls=kind == "certificate")
+    cluster.endpoint = served.endpoint
+    worker = cluster.start_worker("w-end", *_worker_identity_args(kind, pki, monkeypatch))
+    wait_for(lambda: len(served.recorded) == 2, 30, "both jobs recorded")
+    served.dispatcher.announce_finished("budget")
+    assert worker.wait(20) == 0, cluster.log("w-end")
+    assert "finished (budget)" in cluster.log("w-end").splitlines()[-1]
+
+
+def _worker_identity_args(kind: str, pki: Pki, monkeypatch: pytest.MonkeyPatch) -> tuple[str, ...]:
+    """The command-line identity of the worker role (its password in the environment)."""
+    if kind == "password":
+        monkeypatch.setitem(zenoh_cluster.ENV, PASSWORD_ENV, PASSWORDS["worker"])
+        return ("--user", "worker")
+    pair = pki.clients["worker"]
+    return (
+        "--tls-ca",
+        str(pki.ca),
+        "--tls-cert",
+        str(pair.cert),
+        "--tls-key",
+        str(pair.key),
+        "--mtls",
+    )
+
+
 def test_authorised_worker_process_end_to_end(
     kind: str,
     pki: Pki,
@@ -231,13 +299,7 @@ def test_authorised_worker_process_end_to_end(
 ) -> None:
     served = serve(_router(kind, pki, dictionary), jobs=3, tls=kind == "certificate")
     cluster.endpoint = served.endpoint
-    if kind == "password":
-        monkeypatch.setitem(zenoh_cluster.ENV, PASSWORD_ENV, PASSWORDS["worker"])
-        args: tuple[str, ...] = ("--user", "worker")
-    else:
-        pair = pki.clients["worker"]
-        args = ("--tls-ca", str(pki.ca), "--tls-cert", str(pair.cert))
-        args += ("--tls-key", str(pair.key), "--mtls")
+    args = _worker_identity_args(kind, pki, monkeypatch)
     assert cluster.start_worker("w-acl", "--drain", *args).wait(20) == 0, cluster.log("w-acl")
     assert sorted(r.job_id for r in served.recorded) == ["j0", "j1", "j2"]
     assert {r.worker for r in served.recorded} == {"w-acl"}

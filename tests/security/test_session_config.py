@@ -157,6 +157,8 @@ def test_acl_json_grants_exactly_the_roles(tmp_path: Path) -> None:
         ("egress", "reply", "altraj/ascent/leases"),
         ("ingress", "declare_subscriber", "altraj/ascent/cancel/*"),
         ("egress", "put", "altraj/ascent/cancel/*"),
+        ("ingress", "declare_subscriber", "altraj/ascent/finished"),
+        ("egress", "put", "altraj/ascent/finished"),
         ("ingress", "liveliness_token", "altraj/ascent/workers/*"),
     }
     assert all(r["permission"] == "allow" for r in acl["rules"])

@@ -316,7 +316,7 @@ class Dispatcher:
         """Queue one evaluation of z (6,) under a unique job id. ``leases`` (token ->
         worker id, in issue order): the journaled leases of a resumed job; their results
         are accepted, and the job is left to the worker of the last one while it lives."""
-        job = _Job(job_id, tuple(float(v) for v in np.asarray(z, dtype=float).reshape(-1)))
+        job = _Job(job_id, tuple(np.asarray(z, dtype=float).reshape(-1).tolist()))
         Job(job_id=job_id, z=job.z, attempt=1, lease_id="check", lease_s=1.0)  # validates
         job.leases = dict(leases or {})
         with self._lock:
@@ -852,6 +852,7 @@ class Dispatcher:
                 job=next_jobs.get(id(result)),
             )
             query.reply(self.keys.results, ack.encode())
+            query.drop()  # at once: the reply's end goes out with it, not in another send
 
     def _lease_to_senders(self, results: Sequence[Result]) -> dict[int, Job]:
         """Lease a next job to each worker that asked for one with its result (the last

@@ -24,7 +24,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import zenoh
 
@@ -51,7 +51,7 @@ class Watched:
 
     job: Job
     next_check: float  # monotonic time of its next lease check [s]
-    cancelled: threading.Event = field(default_factory=threading.Event)
+    cancelled: bool = False  # set once, under the watch's lock (no Event: nobody waits)
     reason: str = ""
 
 
@@ -126,7 +126,7 @@ class LeaseWatch:
                 self._wake.clear()  # the state is read again before any wait
                 continue
             assert watched is not None
-            if not watched.cancelled.is_set():
+            if not watched.cancelled:
                 self._check(watched.job)
             watched.next_check = time.monotonic() + self.check_s
 
@@ -153,12 +153,12 @@ class LeaseWatch:
             watched = self._current
             if (
                 watched is None
-                or watched.cancelled.is_set()
+                or watched.cancelled
                 or (watched.job.job_id, watched.job.lease_id) != (cancel.job_id, cancel.lease_id)
             ):
                 return
             watched.reason = cancel.reason or "lease revoked"
-            watched.cancelled.set()
+            watched.cancelled = True
         log.warning("job %s cancelled by the orchestrator: %s", cancel.job_id, watched.reason)
         try:
             self._on_cancel(cancel.job_id)

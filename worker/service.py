@@ -378,7 +378,7 @@ class Worker:
             with self._watch.watching(job) as watched:
                 out = self.adapter.evaluate(np.array(job.z), job_id=job.job_id, attempt=job.attempt)
             values, diagnostics = split_output(out)
-            y = tuple(float(v) for v in values)
+            y = tuple(values.tolist())
         except JobCancelled:
             pass
         except AdapterFailure as exc:
@@ -388,7 +388,7 @@ class Worker:
                 FailureClass.PERMANENT, f"{type(exc).__name__}: {exc}", traceback.format_exc()
             )
         wall_s = time.perf_counter() - start
-        if watched.cancelled.is_set():
+        if watched.cancelled:
             log.warning("job %s discarded after %.3g s: %s", job.job_id, wall_s, watched.reason)
             return None
         if failure is not None:

@@ -84,10 +84,10 @@ def checked_output(y: object) -> NDArray[np.float64]:
             FailureClass.INVALID_OUTPUT,
             f"output must have {N_Y} values {Y_NAMES}, got {arr.size}",
         )
-    bad = [name for name, v in zip(Y_NAMES, arr, strict=True) if not np.isfinite(v)]
-    if bad:
-        raise AdapterFailure(FailureClass.INVALID_OUTPUT, f"non-finite output: {', '.join(bad)}")
-    return arr
+    if np.isfinite(arr).all():  # one array call: per-element numpy scalars cost 2 µs each
+        return arr
+    bad = [name for name, v in zip(Y_NAMES, arr.tolist(), strict=True) if not math.isfinite(v)]
+    raise AdapterFailure(FailureClass.INVALID_OUTPUT, f"non-finite output: {', '.join(bad)}")
 
 
 MAX_DIAGNOSTICS = 64  # keys kept per result

@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import os
 import queue
 import secrets
 import threading
@@ -412,10 +413,14 @@ class Dispatcher:
     def publish_progress(self, event: Mapping[str, Any]) -> None:
         """Publish ``{"event": name, **data}`` on the progress key (loss tolerated)."""
         seq = next(self._progress_seq)
+        if self._listened:  # else nobody listens: the event is lost, as pub/sub allows
+            self._put_progress(seq, dict(event))
+
+    def _put_progress(self, seq: int, data: dict[str, Any]) -> None:
+        """Encode and put event number ``seq`` (``data``: ``{"event": name, **data}``)."""
         publisher = self._publisher
-        if publisher is None or self._closed or not self._listened:
-            return  # nobody listens: the event is lost, as pub/sub allows
-        data = dict(event)
+        if publisher is None or self._closed:
+            return
         name = str(data.pop("event", "progress"))
         message = Progress(study=self.keys.study, seq=seq, time=time.time(), event=name, data=data)
         with self._publish_lock:  # never while close() undeclares the publisher
@@ -597,7 +602,7 @@ class Dispatcher:
             if not self._queue or self._paused or self._stopping or worker_id not in self._live:
                 picked.append(None)
                 continue
-            lease_id = secrets.token_hex(16)  # unguessable: a result must quote it
+            lease_id = os.urandom(16).hex()  # unguessable (what secrets uses): a result quotes it
             picked.append((self._jobs[self._queue.popleft()], lease_id, worker_id))
         leases = [p for p in picked if p is not None]
         if leases and self._on_lease is not None:
@@ -756,7 +761,7 @@ class Dispatcher:
             revoked = {t: w for t, w in job.leases.items() if t != by_lease}
             self._counters.revoked += len(revoked)
         self._finished.put(result)
-        self._job_event(job, job.state.value, worker_id=result.worker, message=result.message)
+        self._job_event(job, job.state, worker_id=result.worker, message=result.message)
         self._revoke(job, revoked)
 
     def _revoke(self, job: _Job, leases: Mapping[str, str]) -> None:
@@ -764,6 +769,8 @@ class Dispatcher:
         computing it. A put may be lost (the link dropped): a worker also learns it
         from its next lease check (:meth:`_on_lease_check`), so a lost put costs at
         most one check interval."""
+        if not leases:  # the usual case: one lease, the one its result came under
+            return
         reason = f"job {job.job_id} already {job.state.value}"
         for lease_id, worker_id in leases.items():
             cancel = Cancel(job_id=job.job_id, lease_id=lease_id, reason=reason)
@@ -974,16 +981,14 @@ class Dispatcher:
         self._serve_held()
 
     def _job_event(self, job: _Job, state: str, **extra: Any) -> None:
-        self.publish_progress(
-            {
-                "event": "job",
-                "job_id": job.job_id,
-                "state": state,
-                "attempt": job.attempt,
-                "worker_id": job.worker_id,
-                **extra,
-            }
-        )
+        """A job's state change: numbered always, built only while someone listens
+        (three a job, on the results thread)."""
+        seq = next(self._progress_seq)
+        if self._listened:
+            event = {"event": "job", "job_id": job.job_id, "state": str(state)}
+            self._put_progress(
+                seq, {**event, "attempt": job.attempt, "worker_id": job.worker_id, **extra}
+            )
 
 
 _NOT_REGISTERED = NoJob(

@@ -1,5 +1,7 @@
-"""A worker leaves on the study's end, announced on ``altraj/<study>/finished`` (real
-worker process, a router and dispatcher in the test process, 127.0.0.1 only)."""
+"""What workers and monitors hear: a worker leaves on the study's end, announced on
+``altraj/<study>/finished``; a progress subscriber gets every job's state changes,
+numbered (real worker process, a router and dispatcher in the test process,
+127.0.0.1 only)."""
 
 from __future__ import annotations
 
@@ -11,7 +13,7 @@ import zenoh
 from zenoh_cluster import Cluster, free_endpoint, wait_for
 
 from altraj.common.keys import StudyKeys
-from altraj.common.messages import Finished
+from altraj.common.messages import Finished, Progress, decode
 from altraj.common.session import open_session, router_transport
 from altraj.orchestrator.dispatcher import Dispatcher, DispatcherConfig
 from altraj.orchestrator.evaluator import EvaluationResult
@@ -71,3 +73,31 @@ def test_worker_does_not_leave_on_progress_events(
         assert not probe.matching_status.matching, "a worker subscribes to progress"
     finally:
         probe.undeclare()
+
+
+def test_progress_subscriber_gets_each_state_change_numbered(
+    cluster: Cluster, served: tuple[zenoh.Session, Dispatcher, list[EvaluationResult]]
+) -> None:
+    """Events are built only while someone listens, but every one takes a number: a
+    monitor that subscribes late sees the count of those it missed in ``seq``."""
+    _, dispatcher, recorded = served
+    worker = cluster.start_worker("w-seen")
+    wait_for(lambda: len(recorded) == 2, 60, "both jobs recorded unheard")
+    monitor = cluster.open_client()
+    events: list[Progress] = []
+    subscriber = monitor.declare_subscriber(
+        KEYS.progress, lambda s: events.append(decode(Progress, s.payload.to_bytes()))
+    )
+    try:
+        wait_for(lambda: dispatcher._listened, 10, "the dispatcher sees the subscriber")
+        dispatcher.submit("k0", [9.0, 0, 0, 0, 0, 0])
+        wait_for(lambda: len(recorded) == 3, 30, "the heard job recorded")
+        wait_for(lambda: len(events) >= 3, 10, "its three events")
+    finally:
+        subscriber.undeclare()
+    mine = [e for e in events if e.event == "job" and e.data["job_id"] == "k0"]
+    assert [e.data["state"] for e in mine] == ["queued", "running", "done"]
+    assert mine[1].data["worker_id"] == mine[2].data["worker_id"] == "w-seen"
+    seqs = [e.seq for e in mine]
+    assert seqs == sorted(seqs) and seqs[0] >= 6  # 2 jobs x 3 events went unheard before
+    assert worker.poll() is None

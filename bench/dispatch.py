@@ -11,8 +11,11 @@ worker processes, three ways in the same run:
 
 The three run in one child process, in ``--repeats`` interleaved rounds (one
 batch of each per round), so they share the machine's load; the ratio
-full / raw is the median of the per-round ratios. The clock of a batch runs
-from the first submission to the last result recorded, and the waiting thread
+full / raw is the median of the per-round ratios. The CPU time (user + system) that
+the orchestrator side (every thread of the measuring process) and the workers of
+each kind spend during the timed batches is reported per job too (Linux ``/proc``).
+The clock of a batch runs from the first submission to the last result recorded,
+and the waiting thread
 is woken once per batch for all three (a consumer blocked in
 ``Dispatcher.take_results`` would be woken once per result and pay a GIL
 hand-off each time).
@@ -32,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import signal
 import statistics
 import subprocess
@@ -146,6 +150,12 @@ def run(args: argparse.Namespace) -> int:
     out["full_over_raw"] = noop_rows.pop("full_over_raw")
     for name, row in noop_rows.items():
         _say(f"{name:5s} {row['us_per_job']:8.1f} µs/job  {row['jobs_per_s']:8.0f} jobs/s")
+        if "cpu_us_per_job" in row:
+            cpu = row["cpu_us_per_job"]
+            _say(
+                f"{name:5s} CPU µs/job: orchestrator {cpu['orchestrator']:.0f}, "
+                f"workers {cpu['workers']:.0f}"
+            )
     _say(f"full / raw (median of the paired rounds) = {out['full_over_raw']:.2f}x")
     out["noop"] = noop_rows
     out["sleep"] = [
@@ -233,6 +243,12 @@ def _print_table(out: dict[str, Any]) -> None:
     for name, row in out["noop"].items():
         print(f"{name:6s} {row['us_per_job']:9.1f} {row['jobs_per_s']:9.0f}")
     print(f"full / raw = {out['full_over_raw']:.2f}x")
+    for name in ("raw", "full"):
+        cpu = out["noop"][name]["cpu_us_per_job"]
+        print(
+            f"{name} CPU µs/job: orchestrator {cpu['orchestrator']:.0f}, "
+            f"workers {cpu['workers']:.0f}"
+        )
     if out["sleep"]:
         print(f"{'workers':>7s} {'jobs':>6s} {'sleep ms':>8s} {'ideal s':>8s} {'wall s':>8s} eff")
     for row in out["sleep"]:
@@ -257,7 +273,7 @@ def _router(commands: Callable[[str], list[list[str]]]) -> Iterator[Any]:
     session = None
     try:
         session = open_session(router_transport((endpoint,)))
-        yield session
+        yield session, procs
     finally:
         stop_processes(procs, grace_s=10.0)
         if session is not None:
@@ -305,7 +321,7 @@ def _phase_full(
 ) -> dict[str, Any]:
     """The altraj dispatcher in an embedded router with ``workers`` workers."""
     commands = partial(_full_worker_commands, workers, cost=cost, threads=threads)
-    with _router(commands) as session, _serving(session, workers, journal) as serving:
+    with _router(commands) as (session, _), _serving(session, workers, journal) as serving:
         dispatcher, recorder = serving
         walls = [_full_batch(dispatcher, recorder, f"job{r}", jobs) for r in range(repeats)]
         return _full_row(jobs, walls, dispatcher, recorder)
@@ -324,25 +340,71 @@ def _phase_noop(workers: int, jobs: int, repeats: int, journal: bool) -> dict[st
 
     points = [(float(i), 0.0, 0.0, 0.0, 0.0, 0.0) for i in range(jobs)]
     walls: dict[str, list[float]] = {"pool": [], "raw": [], "full": []}
+    cpu = {"raw": _CpuMeter(), "full": _CpuMeter()}
     with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
         _pool_batch(pool, points[: workers * WARMUP_PER_WORKER])  # children up before zenoh
-        with _router(commands) as session:
+        with _router(commands) as (session, procs):
             raw = RawQueue(session, key)
+            pids = {
+                "raw": [p.pid for p in procs[:workers]],
+                "full": [p.pid for p in procs[workers:]],
+            }
             with _serving(session, workers, journal) as (dispatcher, recorder):
                 raw.run_batch(workers * WARMUP_PER_WORKER, timeout_s=START_TIMEOUT_S)
                 for r in range(repeats):
                     walls["pool"].append(_pool_batch(pool, points))
-                    walls["raw"].append(raw.run_batch(jobs, timeout_s=BATCH_TIMEOUT_S))
-                    walls["full"].append(_full_batch(dispatcher, recorder, f"job{r}", jobs))
+                    with cpu["raw"].measure(pids["raw"]):
+                        walls["raw"].append(raw.run_batch(jobs, timeout_s=BATCH_TIMEOUT_S))
+                    with cpu["full"].measure(pids["full"]):
+                        walls["full"].append(_full_batch(dispatcher, recorder, f"job{r}", jobs))
                 full = _full_row(jobs, walls["full"], dispatcher, recorder)
             raw.close()
     ratios = [f / r for f, r in zip(walls["full"], walls["raw"], strict=True)]
+    full["cpu_us_per_job"] = cpu["full"].per_job(jobs * repeats)
     return {
         "pool": _rate(jobs, walls["pool"], workers=workers),
-        "raw": _rate(jobs, walls["raw"], workers=workers),
+        "raw": _rate(
+            jobs, walls["raw"], workers=workers, cpu_us_per_job=cpu["raw"].per_job(jobs * repeats)
+        ),
         "full": full,
         "full_over_raw": statistics.median(ratios),
     }
+
+
+class _CpuMeter:
+    """CPU time (user + system) spent during the timed batches of one kind: by this
+    process (the orchestrator side: every thread, Zenoh's included) and by that kind's
+    worker processes (Linux ``/proc``, 1/CLK_TCK resolution; NaN where it is missing)."""
+
+    def __init__(self) -> None:
+        self.orchestrator_s = 0.0
+        self.workers_s = 0.0
+
+    @contextmanager
+    def measure(self, pids: list[int]) -> Iterator[None]:
+        own, theirs = time.process_time(), _processes_cpu_s(pids)
+        yield
+        self.orchestrator_s += time.process_time() - own
+        self.workers_s += _processes_cpu_s(pids) - theirs
+
+    def per_job(self, jobs: int) -> dict[str, float]:
+        """µs of CPU per job: the orchestrator side, and all workers together."""
+        return {
+            "orchestrator": self.orchestrator_s / jobs * 1e6,
+            "workers": self.workers_s / jobs * 1e6,
+        }
+
+
+def _processes_cpu_s(pids: list[int]) -> float:
+    """User + system CPU seconds of ``pids`` so far (NaN without ``/proc``)."""
+    total = 0.0
+    for pid in pids:
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            return math.nan
+        total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return total
 
 
 def _pool_batch(pool: ProcessPoolExecutor, points: list[tuple[float, ...]]) -> float:

@@ -43,6 +43,9 @@ def test_bench_dispatch_tiny() -> None:
     assert out["noop"]["full"]["recorded"] == 40 + 2 * 5  # warm-up included, each once
     assert out["noop"]["full"]["rejected"] == 0
     assert out["full_over_raw"] > 0
+    for name in ("raw", "full"):  # /proc counts in 10 ms ticks: a tiny batch may read 0
+        cpu = out["noop"][name]["cpu_us_per_job"]
+        assert cpu["orchestrator"] > 0 and 0 <= cpu["workers"] < 1e6, (name, cpu)
     (sleep,) = out["sleep"]
     assert sleep["workers"] == 3 and sleep["jobs"] == 9
     assert 0 < sleep["efficiency"] <= 1.05  # nothing beats the ideal

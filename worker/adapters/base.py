@@ -84,9 +84,10 @@ def checked_output(y: object) -> NDArray[np.float64]:
             FailureClass.INVALID_OUTPUT,
             f"output must have {N_Y} values {Y_NAMES}, got {arr.size}",
         )
-    if np.isfinite(arr).all():  # one array call: per-element numpy scalars cost 2 µs each
+    values = arr.tolist()  # Python floats: numpy scalars or ufunc reductions cost µs each
+    if all(map(math.isfinite, values)):
         return arr
-    bad = [name for name, v in zip(Y_NAMES, arr.tolist(), strict=True) if not math.isfinite(v)]
+    bad = [name for name, v in zip(Y_NAMES, values, strict=True) if not math.isfinite(v)]
     raise AdapterFailure(FailureClass.INVALID_OUTPUT, f"non-finite output: {', '.join(bad)}")
 
 

@@ -53,8 +53,9 @@ class Message(BaseModel):
     schema_version: Literal[1] = SCHEMA_VERSION
 
     def encode(self) -> bytes:
-        """The JSON bytes of this message."""
-        return self.model_dump_json().encode()
+        """The JSON bytes of this message (what ``model_dump_json`` gives, encoded, without
+        its wrapper and the str round trip: ~1 µs less, twice per job)."""
+        return self.__pydantic_serializer__.to_json(self)
 
 
 class JobRequest(Message):

@@ -49,6 +49,7 @@ def _all_floats(value: object) -> list[float]:
 @pytest.mark.parametrize("kind", KINDS, ids=lambda k: k.__name__)
 def test_valid_messages_round_trip(kind: type[Message]) -> None:
     assert decode(kind, VALID[kind].encode()) == VALID[kind]
+    assert VALID[kind].encode() == VALID[kind].model_dump_json().encode()  # pydantic's JSON
 
 
 @pytest.mark.parametrize("kind", KINDS, ids=lambda k: k.__name__)

@@ -10,9 +10,9 @@ worker is noticed within about two seconds, and the security switches
   certificates signed by the CA the router trusts);
 * Zenoh user/password authentication (:class:`AuthConfig`);
 * access control on the router (:class:`AclConfig`, default deny): workers may
-  only pull jobs, post results, check their leases, hear their cancels and declare
-  their liveliness token; monitors may only read progress and status; operators
-  may also send control commands.
+  only pull jobs, post results, check their leases, read the study's status, hear
+  their cancels and the study's end and declare their liveliness token; monitors
+  may only read progress and status; operators may also send control commands.
 
 Inconsistent combinations (a TLS option without a ``tls/`` endpoint, a user
 without a password, an ACL nobody can be matched against, a missing file) are
@@ -134,8 +134,10 @@ _ALL_MESSAGES = (
 )
 GRANTS: dict[str, tuple[_Grant, ...]] = {
     "workers": (
-        ("ingress", ("query",), ("jobs", "results", "leases")),
-        ("egress", ("reply",), ("jobs", "results", "leases")),
+        # status: the study's vehicle and adapter, read before the first job
+        # (docs/protocol.md, "The study's vehicle"); a worker may ask, never answer
+        ("ingress", ("query",), ("jobs", "results", "leases", "status")),
+        ("egress", ("reply",), ("jobs", "results", "leases", "status")),
         ("ingress", ("liveliness_token",), ("workers/*",)),
         ("ingress", ("declare_subscriber",), ("cancel/*", "finished")),
         ("egress", ("put",), ("cancel/*", "finished")),

@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "zenoh"))
 from zenoh_cluster import cluster, free_endpoint  # noqa: F401  (cluster: a fixture)
 
 from altraj.common.session import TransportConfig, open_session
-from altraj.orchestrator.dispatcher import Dispatcher, DispatcherConfig
+from altraj.orchestrator.dispatcher import Dispatcher, DispatcherConfig, StatusFn
 from altraj.orchestrator.evaluator import EvaluationResult
 
 PASSWORDS = {"worker": "w-secret", "monitor": "m-secret", "operator": "o-secret"}
@@ -120,12 +120,16 @@ ServeFn = Callable[..., Served]
 
 @pytest.fixture
 def serve() -> Iterator[ServeFn]:
-    """``serve(make_transport, jobs=n)``: open a router on a fresh loopback port (the
+    """``serve(make_transport, jobs=n, status=fn)``: open a router on a fresh loopback port (the
     transport is built by ``make_transport(endpoint)``), serve ``n`` jobs; closed at teardown."""
     opened: list[tuple[zenoh.Session, Dispatcher]] = []
 
     def start(
-        make: Callable[[str], TransportConfig], *, jobs: int = 0, tls: bool = False
+        make: Callable[[str], TransportConfig],
+        *,
+        jobs: int = 0,
+        tls: bool = False,
+        status: StatusFn | None = None,
     ) -> Served:
         endpoint = free_endpoint()
         if tls:
@@ -133,7 +137,11 @@ def serve() -> Iterator[ServeFn]:
         session = open_session(make(endpoint))
         recorded: list[EvaluationResult] = []
         dispatcher = Dispatcher(
-            session, STUDY, record=recorded.extend, config=DispatcherConfig(hold_s=0.3)
+            session,
+            STUDY,
+            record=recorded.extend,
+            status=status,
+            config=DispatcherConfig(hold_s=0.3),
         )
         for i in range(jobs):
             dispatcher.submit(f"j{i}", [i + 1.0, 0, 0, 0, 0, 0])

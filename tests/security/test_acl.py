@@ -45,6 +45,7 @@ from altraj.common.session import (
     open_session,
     router_transport,
 )
+from altraj.common.vehicle import VEHICLE
 
 pytestmark = pytest.mark.zenoh
 KEYS = StudyKeys(STUDY)
@@ -161,9 +162,9 @@ def test_worker_cannot_forge_progress_status_control(
     forger.put(KEYS.progress, Progress(study=STUDY, seq=0, time=0, event="forged").encode())
     pause = Control(command="pause").encode()
     assert _replies(worker, KEYS.control, pause) == [], "worker sent a control command"
-    assert _replies(worker, KEYS.status) == [], "worker read the status"
-    statuses = [decode(Status, p) for p in _replies(monitor, KEYS.status)]
-    assert [s.dispatcher.done for s in statuses] == [0], "only the orchestrator answers status"
+    for reader in (worker, monitor):  # a worker reads the study's vehicle there
+        statuses = [decode(Status, p) for p in _replies(reader, KEYS.status)]
+        assert [s.dispatcher.done for s in statuses] == [0], "only the orchestrator answers"
     replies = [decode(ControlReply, p) for p in _replies(operator, KEYS.control, pause)]
     assert [(r.command, r.paused) for r in replies] == [("pause", True)], "only the real reply"
     wait_for(lambda: any(p.event == "control" for p in seen), 5, "the real progress event")
@@ -303,3 +304,25 @@ def test_authorised_worker_process_end_to_end(
     assert cluster.start_worker("w-acl", "--drain", *args).wait(20) == 0, cluster.log("w-acl")
     assert sorted(r.job_id for r in served.recorded) == ["j0", "j1", "j2"]
     assert {r.worker for r in served.recorded} == {"w-acl"}
+
+
+def test_authorised_worker_reads_the_study_vehicle_and_serves(
+    kind: str,
+    pki: Pki,
+    dictionary: Path,
+    serve: ServeFn,
+    cluster: Cluster,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The representative adapter takes the study's vehicle from the status before its
+    first job (docs/protocol.md, "The study's vehicle"): under the ACL the worker role
+    must be able to read it, or the worker waits for it forever and serves nothing."""
+    vehicle = {"vehicle": VEHICLE.configurable()}
+    served = serve(
+        _router(kind, pki, dictionary), jobs=2, tls=kind == "certificate", status=lambda: vehicle
+    )
+    cluster.endpoint = served.endpoint
+    args = _worker_identity_args(kind, pki, monkeypatch)
+    worker = cluster.start_worker("w-veh", "--drain", *args, "--adapter", "representative")
+    assert worker.wait(30) == 0, cluster.log("w-veh")
+    assert sorted(r.job_id for r in served.recorded) == ["j0", "j1"]

@@ -155,6 +155,8 @@ def test_acl_json_grants_exactly_the_roles(tmp_path: Path) -> None:
         ("egress", "reply", "altraj/ascent/results"),
         ("ingress", "query", "altraj/ascent/leases"),
         ("egress", "reply", "altraj/ascent/leases"),
+        ("ingress", "query", "altraj/ascent/status"),
+        ("egress", "reply", "altraj/ascent/status"),
         ("ingress", "declare_subscriber", "altraj/ascent/cancel/*"),
         ("egress", "put", "altraj/ascent/cancel/*"),
         ("ingress", "declare_subscriber", "altraj/ascent/finished"),

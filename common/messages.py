@@ -53,8 +53,9 @@ class Message(BaseModel):
     schema_version: Literal[1] = SCHEMA_VERSION
 
     def encode(self) -> bytes:
-        """The JSON bytes of this message."""
-        return self.model_dump_json().encode()
+        """The JSON bytes of this message (what ``model_dump_json`` gives, encoded, without
+        its wrapper and the str round trip: ~1 µs less, twice per job)."""
+        return self.__pydantic_serializer__.to_json(self)
 
 
 class JobRequest(Message):
@@ -178,6 +179,15 @@ class Progress(Message):
     time: float = Field(allow_inf_nan=False)
     event: str = Field(max_length=64)
     data: dict[str, JsonValue] = Field(default_factory=dict)
+
+
+class Finished(Message):
+    """The study has ended (put on the finished key, may be lost): ``reason`` is its stop
+    reason (``"stopped"``: a stop on request, which ``--resume`` may continue)."""
+
+    kind: Literal["finished"] = "finished"
+    study: Name
+    reason: str = Field(max_length=MAX_MESSAGE_CHARS)
 
 
 class WorkerStatus(BaseModel):

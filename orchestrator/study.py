@@ -814,9 +814,10 @@ class Study:
         self, it: IterationRecord, k: int | None, room: int | None = None
     ) -> NDArray[np.float64]:
         """The strategy's pick among the candidates of ``it``: ``k`` points of its batch
-        rule, or (``k`` None) as many as it picks itself; the farthest candidate when it
-        picks none of at least one asked for; at most ``room``; re-trimmed where they
-        lie on the trajectory."""
+        rule, or (``k`` None) as many as it picks itself; topped up with the farthest
+        candidates to ``k`` (to one when ``k`` is None) when it picks fewer, so that no
+        asked-for slot idles while any candidate is new at all; at most ``room``;
+        re-trimmed where they lie on the trajectory."""
         t, z_k, variance = self._candidates(it)
         context = self._infill_context(it, z_k, variance)
         if k is None:
@@ -824,15 +825,19 @@ class Study:
         else:
             chosen = self.strategy.select_batch(context, k)
         chosen = np.asarray(chosen).reshape(-1, 6)
-        if len(chosen) == 0 and k != 0:
-            chosen = self._farthest(context)
+        missing = (1 if k is None else k) - len(chosen)
+        if missing > 0:
+            chosen = np.vstack([chosen, self._farthest(context, chosen, missing)])
         return self._on_trajectory(it, t, z_k, chosen[:room])
 
-    def _farthest(self, context: InfillContext) -> NDArray[np.float64]:
-        """The fallback when the strategy found nothing outside the duplicate radius:
-        the candidate farthest from the known points (a study is not 'exhausted' while
-        any candidate is new at all)."""
-        _, z = select_farthest(context.candidates, context.known, self.domain, context.dedup_tol)
+    def _farthest(
+        self, context: InfillContext, chosen: NDArray[np.float64], count: int
+    ) -> NDArray[np.float64]:
+        """The fallback when the strategy found fewer than asked outside the duplicate
+        radius: ``count`` candidates, greedily farthest from the known points and the
+        ones ``chosen`` (a study is not 'exhausted' while any candidate is new at all)."""
+        known = np.vstack([context.known, chosen])
+        _, z = select_farthest(context.candidates, known, self.domain, context.dedup_tol, count)
         return z
 
     def _progress_line(self, it: IterationRecord) -> dict[str, Any]:
@@ -981,7 +986,11 @@ class Study:
 
     def _dispatch_infill(self, it: IterationRecord, points: NDArray[np.float64]) -> None:
         """Journal the iteration's infill points (after the re-evaluations of suspect
-        results, within the budget), record the iteration, then send them."""
+        results, within the budget), send them, then record the iteration. Sending
+        before the iteration's snapshot (a rewrite of the whole store, growing with the
+        iterations) lets the workers start while it is written; the points are
+        journaled before they are sent, and a kill between the two is what
+        :meth:`_register` already resumes from."""
         repeats, self._reevaluate = self._reevaluate, []
         room = max(self.config.stop.budget - self.calls - len(self.record.pending), 0)
         again = np.array([z for z, _ in repeats]).reshape(-1, 6)
@@ -991,8 +1000,8 @@ class Study:
         mapping = self.record.extra.setdefault("reevaluations", {})
         for job_id, (_, original) in zip(it.selected_job_ids, repeats, strict=False):
             mapping[job_id] = original
-        self._append_iteration(it)
         self._send(it.selected_job_ids)
+        self._append_iteration(it)
 
     def _wait_for_idle_slot(self) -> int:
         """Block until the evaluator has an idle slot (its count) or a stop is requested (0)."""

@@ -43,6 +43,9 @@ def test_bench_dispatch_tiny() -> None:
     assert out["noop"]["full"]["recorded"] == 40 + 2 * 5  # warm-up included, each once
     assert out["noop"]["full"]["rejected"] == 0
     assert out["full_over_raw"] > 0
+    for name in ("raw", "full"):  # /proc counts in 10 ms ticks: a tiny batch may read 0
+        cpu = out["noop"][name]["cpu_us_per_job"]
+        assert cpu["orchestrator"] > 0 and 0 <= cpu["workers"] < 1e6, (name, cpu)
     (sleep,) = out["sleep"]
     assert sleep["workers"] == 3 and sleep["jobs"] == 9
     assert 0 < sleep["efficiency"] <= 1.05  # nothing beats the ideal
@@ -56,3 +59,8 @@ def test_bench_speedup_tiny() -> None:
         assert 20 <= row["exact_calls"] <= 24, row
         assert row["wall_s"] > 0 and row["iterations"] >= 1
         assert row["error_vs_reference"] is not None
+        # every worker-second of the run is busy or idle in one phase (10 ms samples)
+        spent = row["busy_worker_s"] + sum(row["idle_worker_s"].values())
+        assert abs(spent - 2 * row["wall_s"]) < 0.1, row
+        assert 0 <= row["loop_s"] <= row["wall_s"] and row["load_start"] >= 0
+        assert len(row["selected"]) == len(row["idle_slots"]) == row["iterations"]

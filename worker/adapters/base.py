@@ -84,10 +84,11 @@ def checked_output(y: object) -> NDArray[np.float64]:
             FailureClass.INVALID_OUTPUT,
             f"output must have {N_Y} values {Y_NAMES}, got {arr.size}",
         )
-    bad = [name for name, v in zip(Y_NAMES, arr, strict=True) if not np.isfinite(v)]
-    if bad:
-        raise AdapterFailure(FailureClass.INVALID_OUTPUT, f"non-finite output: {', '.join(bad)}")
-    return arr
+    values = arr.tolist()  # Python floats: numpy scalars or ufunc reductions cost µs each
+    if all(map(math.isfinite, values)):
+        return arr
+    bad = [name for name, v in zip(Y_NAMES, values, strict=True) if not math.isfinite(v)]
+    raise AdapterFailure(FailureClass.INVALID_OUTPUT, f"non-finite output: {', '.join(bad)}")
 
 
 MAX_DIAGNOSTICS = 64  # keys kept per result

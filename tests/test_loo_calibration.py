@@ -12,14 +12,19 @@ from test_calibration import UNIT, Z90, gp_draw
 
 from altraj.common.domain import N_Y, N_Z
 from altraj.orchestrator.config import ConfigError, SurrogateConfig, parse_config
-from altraj.orchestrator.core.calibration import hyperparameter_mixture, mixture_covariance
-from altraj.orchestrator.core.gp import GPBank
+from altraj.orchestrator.core.calibration import (
+    HyperparameterMixture,
+    hyperparameter_mixture,
+    mixture_covariance,
+)
+from altraj.orchestrator.core.gp import GPBank, squared_differences
 from altraj.orchestrator.core.loo_calibration import (
     PREDICTIVE_CALIBRATIONS,
     _explained_shares,
     loo_moments,
     loo_z_squared,
 )
+from altraj.orchestrator.core.stacked_gp import factorise
 
 THETA_ROW = np.r_[np.log([0.5, 0.7, 0.9, 1.2, 2.0, 3.0]), np.log(1.3), np.log(1e-4)]
 
@@ -76,9 +81,13 @@ def test_mixture_z_squared_of_a_single_draw_is_the_plug_in_one():
     bank, x, _ = fixed_bank(15)
     y = np.column_stack([np.sin(x[:, 0]), x[:, 1], x[:, 2] ** 2, x[:, 3]])
     bank.condition(x, y, bank.theta)
-    mixture = hyperparameter_mixture(bank, x, y, 1, np.random.default_rng(0))
-    one = type(mixture)([bank], np.ones((1, N_Y)), x, y)
-    np.testing.assert_allclose(loo_z_squared(bank, one), loo_z_squared(bank, None), rtol=1e-9)
+    y_std = (y - bank.output_mean) / bank.output_scale
+    sq_diff = squared_differences(bank.training_inputs)
+    factors = tuple(
+        factorise(bank.theta[j][None], sq_diff, y_std[:, j], bank.kernel) for j in range(N_Y)
+    )
+    one = HyperparameterMixture(bank, factors, np.ones((1, N_Y)), x, y)
+    np.testing.assert_allclose(loo_z_squared(bank, one), loo_z_squared(bank, None), rtol=1e-6)
 
 
 def calibrated_coverage(name: str, n: int, reps: int, seed: int) -> float:

@@ -53,7 +53,6 @@ global`` and ``loo-local`` shrink the estimate and lose 5-13 coverage points,
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -79,20 +78,20 @@ def _correlation(bank: GPBank, j: int, a: Array, b: Array) -> Array:
     return bank.kernel.profile(cdist(_scaled(bank, j, a), _scaled(bank, j, b), "sqeuclidean"))
 
 
-@dataclass(frozen=True)
-class _LooOutput:
-    """GP j's closed-form LOO: Cholesky factor (lower) of K = s2 f + (sigma2 + jitter) I,
-    rebuilt from the bank's public state, and the LOO residuals r (n,) and variances
-    (n,) of the training points, standardised units."""
+def _loo_of_factor(chol: Array, alpha: Array) -> tuple[Array, Array]:
+    """(residual r (n,), variance (n,)) of the closed-form LOO from the lower Cholesky
+    factor (n, n) of K and alpha = K^-1 y (module docstring, R&W eq. 5.12):
+    r_i = alpha_i / [K^-1]_ii, var_-i = 1 / [K^-1]_ii, diag K^-1 by LAPACK dpotri."""
+    inv, info = dpotri(np.asfortranarray(chol), lower=1)
+    if info != 0:
+        raise np.linalg.LinAlgError("singular Cholesky factor")
+    inv_diag = np.diag(inv).copy()
+    return alpha / inv_diag, 1.0 / inv_diag
 
-    chol: Array
-    residual: Array
-    variance: Array
 
-
-def _loo_output(bank: GPBank, j: int) -> _LooOutput:
-    """Module docstring, R&W eq. 5.12: r_i = alpha_i / [K^-1]_ii, var_-i = 1 / [K^-1]_ii,
-    alpha the bank's own weights, diag K^-1 from the rebuilt factor (LAPACK dpotri)."""
+def _plug_in_factor(bank: GPBank, j: int) -> Array:
+    """Lower Cholesky factor of GP j's K = s2 f + (sigma2 + jitter) I, rebuilt from the
+    bank's public state (training inputs, theta, kernel, noise plus jitter)."""
     x = bank.training_inputs
     n = x.shape[0]
     K = np.exp(bank.theta[j, IDX_LOG_SIGNAL]) * _correlation(bank, j, x, x)
@@ -100,34 +99,31 @@ def _loo_output(bank: GPBank, j: int) -> _LooOutput:
     chol, info = dpotrf(K, lower=1, clean=1)
     if info != 0:
         raise np.linalg.LinAlgError(f"GP {j}: rebuilt covariance not positive definite")
-    inv_diag = np.diag(dpotri(chol, lower=1)[0]).copy()
-    return _LooOutput(chol, bank.weights[:, j] / inv_diag, 1.0 / inv_diag)
+    return chol
 
 
 def loo_moments(bank: GPBank) -> tuple[Array, Array]:
     """(residual r (n, 4), variance (n, 4)) of the closed-form leave-one-out predictive of
     every training point and output at the bank's hyperparameters, standardised units
-    (module docstring)."""
-    outputs = [_loo_output(bank, j) for j in range(N_Y)]
-    return (
-        np.column_stack([o.residual for o in outputs]),
-        np.column_stack([o.variance for o in outputs]),
-    )
+    (module docstring); alpha is the bank's own weights."""
+    alpha = bank.weights
+    pairs = [_loo_of_factor(_plug_in_factor(bank, j), alpha[:, j]) for j in range(N_Y)]
+    return np.column_stack([r for r, _ in pairs]), np.column_stack([v for _, v in pairs])
 
 
 def _z_squared(bank: GPBank, mixture: HyperparameterMixture | None, j: int) -> Array:
     """(n,) squared standardised LOO residuals of output j (:func:`loo_z_squared`)."""
-    plug_in = _loo_output(bank, j)
+    residual, variance = _loo_of_factor(_plug_in_factor(bank, j), bank.weights[:, j])
     if mixture is None:
-        return plug_in.residual**2 / plug_in.variance
+        return residual**2 / variance
     weights = np.where(mixture.weights[:, j] >= NEGLIGIBLE_WEIGHT, mixture.weights[:, j], 0.0)
     weights /= weights.sum()
-    spread = np.zeros_like(plug_in.variance)
-    for b, w in zip(mixture.banks, weights, strict=True):
-        if w > 0.0:
-            draw = _loo_output(b, j)
-            spread += w * (draw.variance + (draw.residual - plug_in.residual) ** 2)
-    return plug_in.residual**2 / spread
+    draws = mixture.factors[j]
+    spread = np.zeros_like(variance)
+    for k in np.flatnonzero(weights > 0.0):
+        r_k, var_k = _loo_of_factor(draws.chol[k], draws.alpha[k])
+        spread += weights[k] * (var_k + (r_k - residual) ** 2)
+    return residual**2 / spread
 
 
 def loo_z_squared(bank: GPBank, mixture: HyperparameterMixture | None) -> Array:
@@ -209,12 +205,13 @@ def _explained_shares(bank: GPBank, j: int, u: Array) -> Array:
     posterior is the leave-i-out one conditioned on y_i, so a_i = Cov_-i(f(u), y_i) /
     var_-i(y_i) and var_-i(f(u)) = var(f(u)) + a_i^2 var_-i(y_i), hence
     rho_i^2 = a_i^2 var_-i / (var + a_i^2 var_-i) (R&W eq. 5.12 and the block inverse)."""
-    loo = _loo_output(bank, j)
+    chol = _plug_in_factor(bank, j)
+    _, loo_variance = _loo_of_factor(chol, bank.weights[:, j])
     signal = np.exp(bank.theta[j, IDX_LOG_SIGNAL])
     k_u = signal * _correlation(bank, j, bank.training_inputs, u)  # (n, m)
-    a = dpotrs(loo.chol, k_u, lower=1)[0]
+    a = dpotrs(chol, k_u, lower=1)[0]
     var = np.maximum(signal - np.einsum("nm,nm->m", k_u, a), 0.0)
-    explained = a**2 * loo.variance[:, None]
+    explained = a**2 * loo_variance[:, None]
     total = np.maximum(var[None, :] + explained, np.finfo(float).tiny)  # 0 / 0 -> 0
     return (explained / total).T
 

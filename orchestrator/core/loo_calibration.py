@@ -46,8 +46,8 @@ Measured (docs/band.md, "Leave-one-out recalibration", 20 seeds per scenario): n
 the three brings the early-flight coverage up, because the training points' LOO
 residuals are not where the trajectory is confidently wrong (the mixture's mean LOO
 z^2 is mostly 0.1-0.9 while the early nodes' CD errors are 1.3-3.4 sd): ``loo-
-global`` and ``loo-local`` shrink the estimate and lose 5-13 coverage points,
-``loo-kriging`` changes every cell by at most 1-2 points. The default is ``none``.
+global`` and ``loo-local`` shrink the estimate and lose 4-13 coverage points,
+``loo-kriging`` changes every cell by under 2 points. The default is ``none``.
 """
 
 from __future__ import annotations

@@ -290,7 +290,9 @@ def _worker_identity_args(kind: str, pki: Pki, monkeypatch: pytest.MonkeyPatch) 
     )
 
 
+@pytest.mark.parametrize("adapter", ["fake", "representative"])
 def test_authorised_worker_process_end_to_end(
+    adapter: str,
     kind: str,
     pki: Pki,
     dictionary: Path,
@@ -298,31 +300,17 @@ def test_authorised_worker_process_end_to_end(
     cluster: Cluster,
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    served = serve(_router(kind, pki, dictionary), jobs=3, tls=kind == "certificate")
-    cluster.endpoint = served.endpoint
-    args = _worker_identity_args(kind, pki, monkeypatch)
-    assert cluster.start_worker("w-acl", "--drain", *args).wait(20) == 0, cluster.log("w-acl")
-    assert sorted(r.job_id for r in served.recorded) == ["j0", "j1", "j2"]
-    assert {r.worker for r in served.recorded} == {"w-acl"}
-
-
-def test_authorised_worker_reads_the_study_vehicle_and_serves(
-    kind: str,
-    pki: Pki,
-    dictionary: Path,
-    serve: ServeFn,
-    cluster: Cluster,
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
-    """The representative adapter takes the study's vehicle from the status before its
-    first job (docs/protocol.md, "The study's vehicle"): under the ACL the worker role
-    must be able to read it, or the worker waits for it forever and serves nothing."""
+    """A worker under the ACL serves every job. The representative adapter first takes
+    the study's vehicle from the status (docs/protocol.md, "The study's vehicle"), so
+    the worker role must be able to read it, or it waits forever and serves nothing."""
     vehicle = {"vehicle": VEHICLE.configurable()}
     served = serve(
-        _router(kind, pki, dictionary), jobs=2, tls=kind == "certificate", status=lambda: vehicle
+        _router(kind, pki, dictionary), jobs=3, tls=kind == "certificate", status=lambda: vehicle
     )
     cluster.endpoint = served.endpoint
     args = _worker_identity_args(kind, pki, monkeypatch)
-    worker = cluster.start_worker("w-veh", "--drain", *args, "--adapter", "representative")
-    assert worker.wait(30) == 0, cluster.log("w-veh")
-    assert sorted(r.job_id for r in served.recorded) == ["j0", "j1"]
+    if adapter == "representative":
+        args += ("--adapter", "representative")  # the last --adapter wins
+    assert cluster.start_worker("w-acl", "--drain", *args).wait(30) == 0, cluster.log("w-acl")
+    assert sorted(r.job_id for r in served.recorded) == ["j0", "j1", "j2"]
+    assert {r.worker for r in served.recorded} == {"w-acl"}

@@ -1,4 +1,5 @@
-"""The GP fit's stopping rule (gp.StallRule) and its concurrent fit (surrogate.fit_threads)."""
+"""The GP fit's stopping rule (gp.StallRule) and its concurrent fit and gradient check
+(surrogate.fit_threads)."""
 
 from __future__ import annotations
 
@@ -126,6 +127,7 @@ def test_a_concurrent_fit_equals_the_serial_one_to_the_bit() -> None:
             assert a.log_marginal_likelihood == b.log_marginal_likelihood
             assert a.n_evaluations == b.n_evaluations
     np.testing.assert_array_equal(banks[0].predict_variance(z), banks[1].predict_variance(z))
+    np.testing.assert_array_equal(banks[0].projected_gradient(), banks[1].projected_gradient())
 
 
 def test_fit_threads_default_to_the_usable_cpus_at_most_one_per_output() -> None:

@@ -56,7 +56,7 @@ from typing import Any, TypeVar, cast
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import solve_triangular
-from scipy.linalg.lapack import dpotrf, dpotri, dpotrs
+from scipy.linalg.lapack import dpotrf, dpotrs
 from scipy.spatial.distance import cdist
 from threadpoolctl import ThreadpoolController
 
@@ -210,7 +210,9 @@ def _gradient_at_factor(theta: Array, x: Array, factor: _Factor, kernel: Station
     signal, noise = np.exp(theta[IDX_LOG_SIGNAL]), np.exp(theta[IDX_LOG_NOISE])
     scale = np.sqrt(kernel.distance_factor) * np.exp(-theta[:N_Z])
     f, w = kernel.profile_and_weight(cdist(x * scale, x * scale, "sqeuclidean"))
-    k_inv, _ = dpotri(factor.chol, lower=1)
+    k_inv = np.array(factor.chol, order="F")  # zeros above the diagonal
+    if potri(k_inv) != 0:
+        raise np.linalg.LinAlgError("dpotri: the factor is singular")
     k_inv += np.tril(k_inv, -1).T
     W = np.outer(factor.alpha, factor.alpha)
     W -= k_inv
@@ -441,6 +443,7 @@ faster on a shared 2-core machine: predict_variance took 9.7-10.4 ms per call wi
 OpenBLAS's two threads vs 2.8-3.0 ms with one under contention (issue 15)."""
 
 _Method = TypeVar("_Method", bound=Callable[..., Any])
+_T = TypeVar("_T")
 
 
 def _blas_policy(method: _Method) -> _Method:
@@ -657,11 +660,7 @@ class GPBank:
             theta_j, count = _maximise_lml(sq_diff, y_j, self.kernel, self.bounds, starts, options)
             return theta_j, count, self._factor_at(data, theta_j, j)
 
-        if self.threads > 1:
-            with ThreadPoolExecutor(self.threads) as pool:
-                results = list(pool.map(fit_output, range(N_Y)))
-        else:
-            results = [fit_output(j) for j in range(N_Y)]
+        results = self._per_output(fit_output)
         theta = np.array([theta_j for theta_j, _, _ in results])
         factors = tuple(factor for _, _, factor in results)
         summaries = self._publish(data, theta, factors, [count for _, count, _ in results], warm)
@@ -769,6 +768,14 @@ class GPBank:
             for j, name in enumerate(Y_NAMES)
         )
 
+    def _per_output(self, work: Callable[[int], _T]) -> list[_T]:
+        """``work(j)`` for the four outputs j, in :attr:`threads` threads when more than
+        one (LAPACK runs without the GIL, so the outputs overlap on the CPUs)."""
+        if self.threads > 1:
+            with ThreadPoolExecutor(self.threads) as pool:
+                return list(pool.map(work, range(N_Y)))
+        return [work(j) for j in range(N_Y)]
+
     @_blas_policy
     def projected_gradient(self) -> Array:
         """(4, N_THETA) gradient of each GP's log marginal likelihood at the current
@@ -778,10 +785,9 @@ class GPBank:
         zero at a converged fit, growing as new points pull the optimum away."""
         post = self._state()
         grad = np.array(
-            [
-                _gradient_at_factor(post.theta[j], post.x, post.factors[j], self.kernel)
-                for j in range(N_Y)
-            ]
+            self._per_output(
+                lambda j: _gradient_at_factor(post.theta[j], post.x, post.factors[j], self.kernel)
+            )
         )
         at_lower = post.theta <= self.bounds[:, 0] + 1e-8
         at_upper = post.theta >= self.bounds[:, 1] - 1e-8

@@ -216,7 +216,7 @@ class SurrogateConfig(_Section):
         "none",
         description="a registered rescaling of the error estimate's output covariance by "
         "leave-one-out residuals (orchestrator/core/loo_calibration.py): none, loo-global, "
-        "loo-local",
+        "loo-local, loo-kriging",
     )
 
     @field_validator("update_policy")

@@ -835,6 +835,18 @@ class GPBank:
         post = self._state()
         return post.noise + np.array([factor.jitter for factor in post.factors])
 
+    def cholesky_factor(self, j: int) -> Array:
+        """(n, n) read-only lower Cholesky factor of GP j's K + (sigma2 + jitter) I, the
+        one the posterior uses (standardised units)."""
+        chol = self._state().factors[j].chol.view()
+        chol.flags.writeable = False
+        return chol
+
+    def correlation(self, j: int, a: Array, b: Array) -> Array:
+        """(m, k) prior correlation k_j / s2_j of GP j between unit-cube rows a (m, 6) and
+        b (k, 6)."""
+        return self._pair_profile(self._state(), a, b, j)
+
     @_blas_policy
     def solve(self, rhs: Array) -> Array:
         """(K_j + sigma2_j I)^-1 rhs[:, j] for every GP j: (n, 4) -> (n, 4), standardised

@@ -56,26 +56,14 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg.lapack import dpotrf, dpotri, dpotrs
-from scipy.spatial.distance import cdist
+from scipy.linalg.lapack import dpotri, dpotrs
 
-from altraj.common.domain import N_Y, N_Z
+from altraj.common.domain import N_Y
 from altraj.orchestrator.core.calibration import NEGLIGIBLE_WEIGHT, HyperparameterMixture
 from altraj.orchestrator.core.gp import IDX_LOG_SIGNAL, GPBank
 from altraj.orchestrator.core.registry import Registry
 
 Array = NDArray[np.float64]
-
-
-def _scaled(bank: GPBank, j: int, u: Array) -> Array:
-    """Unit-cube points u (m, 6) scaled by GP j's length scales: the kernel's distance
-    is the squared Euclidean distance of the scaled points (kernels.py)."""
-    return u * np.sqrt(bank.kernel.distance_factor) * np.exp(-bank.theta[j, :N_Z])
-
-
-def _correlation(bank: GPBank, j: int, a: Array, b: Array) -> Array:
-    """GP j's prior correlation k_j / s2_j between unit-cube rows a (m, 6) and b (k, 6)."""
-    return bank.kernel.profile(cdist(_scaled(bank, j, a), _scaled(bank, j, b), "sqeuclidean"))
 
 
 def _loo_of_factor(chol: Array, alpha: Array) -> tuple[Array, Array]:
@@ -89,31 +77,25 @@ def _loo_of_factor(chol: Array, alpha: Array) -> tuple[Array, Array]:
     return alpha / inv_diag, 1.0 / inv_diag
 
 
-def _plug_in_factor(bank: GPBank, j: int) -> Array:
-    """Lower Cholesky factor of GP j's K = s2 f + (sigma2 + jitter) I, rebuilt from the
-    bank's public state (training inputs, theta, kernel, noise plus jitter)."""
-    x = bank.training_inputs
-    n = x.shape[0]
-    K = np.exp(bank.theta[j, IDX_LOG_SIGNAL]) * _correlation(bank, j, x, x)
-    K.flat[:: n + 1] += bank.noise_variance[j]
-    chol, info = dpotrf(K, lower=1, clean=1)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"GP {j}: rebuilt covariance not positive definite")
-    return chol
+def _plug_in_loo(bank: GPBank, j: int) -> tuple[Array, Array]:
+    """:func:`_loo_of_factor` of the bank's GP j, from its own factor and weights."""
+    return _loo_of_factor(bank.cholesky_factor(j), bank.weights[:, j])
 
 
 def loo_moments(bank: GPBank) -> tuple[Array, Array]:
     """(residual r (n, 4), variance (n, 4)) of the closed-form leave-one-out predictive of
     every training point and output at the bank's hyperparameters, standardised units
     (module docstring); alpha is the bank's own weights."""
-    alpha = bank.weights
-    pairs = [_loo_of_factor(_plug_in_factor(bank, j), alpha[:, j]) for j in range(N_Y)]
+    pairs = [_plug_in_loo(bank, j) for j in range(N_Y)]
     return np.column_stack([r for r, _ in pairs]), np.column_stack([v for _, v in pairs])
 
 
-def _z_squared(bank: GPBank, mixture: HyperparameterMixture | None, j: int) -> Array:
-    """(n,) squared standardised LOO residuals of output j (:func:`loo_z_squared`)."""
-    residual, variance = _loo_of_factor(_plug_in_factor(bank, j), bank.weights[:, j])
+def _z_squared(
+    bank: GPBank, mixture: HyperparameterMixture | None, j: int, plug_in: tuple[Array, Array]
+) -> Array:
+    """(n,) squared standardised LOO residuals of output j (:func:`loo_z_squared`), given
+    the plug-in GP's LOO (residual, variance) of that output."""
+    residual, variance = plug_in
     if mixture is None:
         return residual**2 / variance
     weights = np.where(mixture.weights[:, j] >= NEGLIGIBLE_WEIGHT, mixture.weights[:, j], 0.0)
@@ -126,13 +108,21 @@ def _z_squared(bank: GPBank, mixture: HyperparameterMixture | None, j: int) -> A
     return residual**2 / spread
 
 
-def loo_z_squared(bank: GPBank, mixture: HyperparameterMixture | None) -> Array:
+def loo_z_squared(
+    bank: GPBank,
+    mixture: HyperparameterMixture | None,
+    plug_in: tuple[Array, Array] | None = None,
+) -> Array:
     """(n, 4) squared standardised LOO residuals z^2 of the predictive the error estimate
     uses: the plug-in GP (``mixture`` None) or the hyperparameter mixture about the
     plug-in mean, each draw's GP j only where its weight for j counts (module
     docstring; the draws' weights as :func:`~altraj.orchestrator.core.calibration.
-    mixture_covariance` uses them)."""
-    return np.column_stack([_z_squared(bank, mixture, j) for j in range(N_Y)])
+    mixture_covariance` uses them). ``plug_in``: :func:`loo_moments` of the bank, if
+    already computed."""
+    residual, variance = loo_moments(bank) if plug_in is None else plug_in
+    return np.column_stack(
+        [_z_squared(bank, mixture, j, (residual[:, j], variance[:, j])) for j in range(N_Y)]
+    )
 
 
 class PredictiveCalibration(ABC):
@@ -194,22 +184,23 @@ class LocalLooCalibration(PredictiveCalibration):
         u, x = bank.domain.to_unit(np.atleast_2d(z)), bank.training_inputs
         out = np.empty((N_Y, len(u)))
         for j in range(N_Y):
-            c = _correlation(bank, j, u, x)  # (m, n)
+            c = bank.correlation(j, u, x)  # (m, n)
             out[j] = (1.0 + c @ z2[:, j]) / (1.0 + c.sum(axis=1))
         return out
 
 
-def _explained_shares(bank: GPBank, j: int, u: Array) -> Array:
+def _explained_shares(bank: GPBank, j: int, u: Array, loo_variance: Array | None = None) -> Array:
     """(m, n) share rho^2 of the leave-i-out variance of GP j at each query u that y_i
     resolves: with a = K^-1 k(X, u) (the kriging weights of the full fit) the full
     posterior is the leave-i-out one conditioned on y_i, so a_i = Cov_-i(f(u), y_i) /
     var_-i(y_i) and var_-i(f(u)) = var(f(u)) + a_i^2 var_-i(y_i), hence
-    rho_i^2 = a_i^2 var_-i / (var + a_i^2 var_-i) (R&W eq. 5.12 and the block inverse)."""
-    chol = _plug_in_factor(bank, j)
-    _, loo_variance = _loo_of_factor(chol, bank.weights[:, j])
+    rho_i^2 = a_i^2 var_-i / (var + a_i^2 var_-i) (R&W eq. 5.12 and the block inverse).
+    ``loo_variance`` (n,): the plug-in LOO variances of output j, if already computed."""
+    if loo_variance is None:
+        _, loo_variance = _plug_in_loo(bank, j)
     signal = np.exp(bank.theta[j, IDX_LOG_SIGNAL])
-    k_u = signal * _correlation(bank, j, bank.training_inputs, u)  # (n, m)
-    a = dpotrs(chol, k_u, lower=1)[0]
+    k_u = signal * bank.correlation(j, bank.training_inputs, u)  # (n, m)
+    a = dpotrs(bank.cholesky_factor(j), k_u, lower=1)[0]
     var = np.maximum(signal - np.einsum("nm,nm->m", k_u, a), 0.0)
     explained = a**2 * loo_variance[:, None]
     total = np.maximum(var[None, :] + explained, np.finfo(float).tiny)  # 0 / 0 -> 0
@@ -225,10 +216,11 @@ class KrigingLooCalibration(PredictiveCalibration):
     def variance_factors(
         self, bank: GPBank, mixture: HyperparameterMixture | None, z: Array
     ) -> Array | None:
-        z2 = loo_z_squared(bank, mixture)
+        plug_in = loo_moments(bank)
+        z2 = loo_z_squared(bank, mixture, plug_in)
         u = bank.domain.to_unit(np.atleast_2d(z))
         out = np.empty((N_Y, len(u)))
         for j in range(N_Y):
-            w = _explained_shares(bank, j, u)  # (m, n)
+            w = _explained_shares(bank, j, u, plug_in[1][:, j])  # (m, n)
             out[j] = (1.0 + w @ z2[:, j]) / (1.0 + w.sum(axis=1))
         return out

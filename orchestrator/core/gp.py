@@ -663,9 +663,7 @@ class GPBank:
         results = self._per_output(fit_output)
         theta = np.array([theta_j for theta_j, _, _ in results])
         factors = tuple(factor for _, _, factor in results)
-        summaries = self._publish(data, theta, factors, [count for _, count, _ in results], warm)
-        self._factor_sizes = [data.z.shape[0]]
-        return summaries
+        return self._install(data, theta, [count for _, count, _ in results], warm, factors)
 
     @_blas_policy
     def condition(self, z: Array, y: Array, theta: Array | None = None) -> tuple[FitSummary, ...]:
@@ -740,10 +738,17 @@ class GPBank:
         self.fit_count = int(state["fit_count"])
 
     def _install(
-        self, data: _TrainingSet, theta: Array, evaluations: list[int], warm: bool
+        self,
+        data: _TrainingSet,
+        theta: Array,
+        evaluations: list[int],
+        warm: bool,
+        factors: tuple[_Factor, ...] | None = None,
     ) -> tuple[FitSummary, ...]:
-        """Factorise every GP at theta, publish the posterior, summarise."""
-        factors = tuple(self._factor_at(data, theta[j], j) for j in range(N_Y))
+        """Publish the posterior of every GP at theta (``factors`` at theta, or factorised
+        here) on ``data`` as the bank's one factor block, and summarise."""
+        if factors is None:
+            factors = tuple(self._factor_at(data, theta[j], j) for j in range(N_Y))
         summaries = self._publish(data, theta, factors, evaluations, warm)
         self._factor_sizes = [data.z.shape[0]]
         return summaries

@@ -706,7 +706,12 @@ class Dispatcher:
         self.publish_progress({"event": "worker", "worker_id": worker_id, "state": "gone"})
 
     def _lease_lost(self, job: _Job, reason: str) -> None:
-        """End the current lease of a running job: re-queue it, or fail it when out of attempts."""
+        """End the current lease of a running job: re-queue it, or fail it when out of
+        attempts. Nothing for a job no longer running: a result judged in the same batch
+        may have finished it (:meth:`_on_results`), and a finished job is never re-queued."""
+        with self._lock:
+            if job.state is not JobState.RUNNING:
+                return
         log.warning("job %s attempt %d: %s", job.job_id, job.attempt, reason)
         if job.attempt >= self.config.max_attempts:
             self._finish_failed(job, f"gave up after {job.attempt} attempts; last: {reason}")

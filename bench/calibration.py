@@ -41,6 +41,7 @@ from altraj.orchestrator.commands.common_args import (
 from altraj.orchestrator.config import StudyConfig, parse_config
 from altraj.orchestrator.core.calibration import mixture_covariance
 from altraj.orchestrator.core.error_estimate import ErrorEstimate, estimate_error
+from altraj.orchestrator.core.gp import blas_policy
 from altraj.orchestrator.core.loo_calibration import PREDICTIVE_CALIBRATIONS
 from altraj.orchestrator.core.metrics import flight_values
 from altraj.orchestrator.evaluator import LocalEvaluator
@@ -102,16 +103,21 @@ def compared_estimates(
     predictive calibrations ``names`` instead of the configured one (same sensitivities,
     mixture and integration-error term): a gp study with the budget rule does not
     depend on its estimate, so every calibration is scored on the same iterations."""
+    if not names:
+        return {}
     lin = estimate.linearisation
-    raw = mixture_covariance(study.bank, study.mixture, lin.z)
-    return {
-        name: estimate_error(
-            lin,
-            PREDICTIVE_CALIBRATIONS.get(name)().calibrate(study.bank, study.mixture, lin.z, raw),
-            estimate.discretisation,
-        )
-        for name in names
-    }
+    with blas_policy():  # the thread policy of surrogate_error, whose estimate this redoes
+        raw = mixture_covariance(study.bank, study.mixture, lin.z)
+        return {
+            name: estimate_error(
+                lin,
+                PREDICTIVE_CALIBRATIONS.get(name)().calibrate(
+                    study.bank, study.mixture, lin.z, raw
+                ),
+                estimate.discretisation,
+            )
+            for name in names
+        }
 
 
 def run_study(

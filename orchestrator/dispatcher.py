@@ -49,6 +49,7 @@ workers need not subscribe to progress. The caller opens and closes the session.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import logging
 import os
@@ -450,20 +451,33 @@ class Dispatcher:
         returned True (it keeps the query to answer later); a bug is logged, never raised."""
 
         def callback(query: zenoh.Query) -> None:
-            kept = False
-            with self._serve:
-                try:
-                    if self._closed:
-                        query.reply_err(b"orchestrator stopping")
-                    else:
-                        kept = bool(handler(query))
-                except Exception:
-                    log.exception("dispatcher failed handling a query on %s", query.key_expr)
-                finally:
-                    if not kept:
-                        query.drop()
+            self._answer([query], lambda: handler(query))
 
         return callback
+
+    def _answer(self, queries: Sequence[zenoh.Query], handle: Callable[[], bool | None]) -> None:
+        """Run ``handle`` for ``queries`` under the handler lock, or refuse them when
+        closed; drop them afterwards unless ``handle`` returned True (it keeps them to
+        answer later). A bug is logged, never raised."""
+        kept = False
+        with self._serve:
+            try:
+                if self._closed:
+                    for query in queries:
+                        query.reply_err(b"orchestrator stopping")
+                else:
+                    kept = bool(handle())
+            except Exception:
+                log.exception(
+                    "dispatcher failed handling %d quer%s on %s",
+                    len(queries),
+                    "y" if len(queries) == 1 else "ies",
+                    queries[0].key_expr,
+                )
+            finally:
+                if not kept:
+                    for query in queries:
+                        query.drop()
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         worker_id = self.keys.worker_id_of(str(sample.key_expr))
@@ -784,9 +798,7 @@ class Dispatcher:
                 self._session.put(self.keys.cancel(worker_id), cancel.encode())
             except Exception as exc:  # the session may be closing: the lease check remains
                 log.debug("could not put the cancel of job %s: %s", job.job_id, exc)
-            self.publish_progress(
-                {"event": "job", "job_id": job.job_id, "state": "revoked", "worker_id": worker_id}
-            )
+            self._job_event(job, "revoked", worker_id=worker_id)
 
     # -- results ---------------------------------------------------------------------
 
@@ -802,18 +814,7 @@ class Dispatcher:
                     batch.append(query)
             except zenoh.ZError:  # closed: the dispatcher is closing
                 return
-            with self._serve:
-                try:
-                    if self._closed:
-                        for query in batch:
-                            query.reply_err(b"orchestrator stopping")
-                    else:
-                        self._on_results(batch)
-                except Exception:
-                    log.exception("dispatcher failed handling %d result(s)", len(batch))
-                finally:
-                    for query in batch:
-                        query.drop()
+            self._answer(batch, functools.partial(self._on_results, batch))
 
     def _on_results(self, queries: Sequence[zenoh.Query]) -> None:
         """Answer results that arrived together. Each is validated and judged; the final

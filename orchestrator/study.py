@@ -398,10 +398,6 @@ class Study:
         for job_id in ids:
             self.evaluator.submit(job_id, self.record.pending[job_id][0])
 
-    def record_result(self, result: EvaluationResult) -> None:
-        """Record a finished job (idempotent by job id; durable before it returns)."""
-        self.record_results([result])
-
     def record_results(self, results: Sequence[EvaluationResult]) -> None:
         """Record finished jobs that arrived together with one journal fsync (group
         commit; idempotent by job id; durable before it returns)."""

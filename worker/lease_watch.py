@@ -78,7 +78,6 @@ class LeaseWatch:
         self._lock = threading.Lock()
         self._current: Watched | None = None
         self._closed = threading.Event()
-        self._wake = threading.Event()  # close()
         self._subscriber = session.declare_subscriber(keys.cancel(worker_id), self._on_put)
         self._thread = threading.Thread(target=self._run, name="altraj-lease-watch", daemon=True)
         self._thread.start()
@@ -98,7 +97,6 @@ class LeaseWatch:
     def close(self) -> None:
         """Stop the checks and the subscription."""
         self._closed.set()
-        self._wake.set()
         self._thread.join()
         undeclare(self._subscriber)
 
@@ -122,8 +120,7 @@ class LeaseWatch:
             now = time.monotonic()
             delay = self.check_s if watched is None else watched.next_check - now
             if delay > 0:
-                self._wake.wait(delay)
-                self._wake.clear()  # the state is read again before any wait
+                self._closed.wait(delay)  # woken only by close(); the loop re-reads the state
                 continue
             assert watched is not None
             if not watched.cancelled:

@@ -57,7 +57,7 @@ from numpy.typing import NDArray
 from altraj.bench.timing import machine
 from altraj.bench.zenoh_raw import NOOP_Y, noop
 from altraj.common.errors import UserError
-from altraj.common.processes import python_command, spawn, stop_processes
+from altraj.common.processes import proc_stat, python_command, spawn, stop_processes
 
 STUDY = "bench-dispatch"
 ADAPTER = "altraj.bench.dispatch:make"
@@ -400,7 +400,7 @@ def _processes_cpu_s(pids: list[int]) -> float:
     total = 0.0
     for pid in pids:
         try:
-            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            fields = proc_stat(pid)
         except OSError:
             return math.nan
         total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")

@@ -39,13 +39,13 @@ from typing import Any
 from altraj.bench.faults import (
     audit,
     journal_of,
+    last_evaluation_events,
     orchestrator_command,
-    read_evaluations,
     worker_command,
     write_adapter_config,
     write_study_config,
 )
-from altraj.common.processes import python_command, stop_processes
+from altraj.common.processes import proc_stat, python_command, stop_processes
 
 SCENARIO_TIMEOUT_S = 180.0  # a scenario's study that has not completed by then "stalled"
 
@@ -124,12 +124,9 @@ class Run:
     def evaluating(self) -> dict[int, dict[str, Any]]:
         """Evaluating process id -> its ``start`` event, for the evaluations started and
         not ended by a process that still exists (a killed one never logs its end)."""
-        last: dict[int, dict[str, Any]] = {}
-        for e in read_evaluations(self.log if self.log.exists() else None):
-            last[int(e["pid"])] = e
         return {
             pid: e
-            for pid, e in last.items()
+            for pid, e in last_evaluation_events(self.log).items()
             if e["event"] == "start" and Path(f"/proc/{pid}").exists()
         }
 
@@ -333,10 +330,11 @@ def reissue_cancel(run: Run) -> FaultRow:
     orch = run.orchestrator("--reconnect-grace", "1")
     run.workers(run.args.workers, "--job-timeout", repr(max(60.0, 20 * run.args.cost)))
     while row.injected < run.args.kills and orch.poll() is None:
+        finished = _finished_ids(run)
         first_tries = [
             (pid, e["job_id"])
             for pid, e in run.evaluating().items()
-            if e["attempt"] == 1 and not _finished(run, e["job_id"])
+            if e["attempt"] == 1 and e["job_id"] not in finished
         ]  # not a copy: the frozen worker would miss its cancel and finish it meanwhile
         if not first_tries:
             time.sleep(0.1)
@@ -357,7 +355,7 @@ def reissue_cancel(run: Run) -> FaultRow:
             break
         row.injected += 1  # a copy runs while the original result is on its way
         frozen[job_id] = run.worker_ids.get(worker, "?")
-        run.wait(lambda j=job_id: orch.poll() is not None or _finished(run, j), 30.0)
+        run.wait(lambda j=job_id: orch.poll() is not None or j in _finished_ids(run), 30.0)
     run.finish(orch, row)
     by = {r.job_id: r.worker for r in load_study(run.store).doe if r.job_id in frozen}
     row.notes["original_recorded"] = sum(by.get(j) == w for j, w in frozen.items())
@@ -370,17 +368,18 @@ def _copy_of(run: Run, job_id: str, original: int) -> bool:
     return any(e["job_id"] == job_id and pid != original for pid, e in run.evaluating().items())
 
 
-def _finished(run: Run, job_id: str) -> bool:
+def _finished_ids(run: Run) -> set[str]:
+    """The ids of the jobs the study's journal records finished so far."""
     from altraj.orchestrator.journal import read_journal
 
-    events = read_journal(journal_of(run.store)) if journal_of(run.store).exists() else []
-    return any(e["event"] == "finished" and e["job_id"] == job_id for e in events)
+    journal = journal_of(run.store)
+    events = read_journal(journal) if journal.exists() else []
+    return {e["job_id"] for e in events if e["event"] == "finished"}
 
 
 def _parent_pid(pid: int) -> int:
     """The parent of process ``pid`` (Linux /proc): the worker of an isolated child."""
-    stat = Path(f"/proc/{pid}/stat").read_text()
-    return int(stat.rsplit(")", 1)[1].split()[1])
+    return int(proc_stat(pid)[1])
 
 
 SCENARIOS: dict[str, Callable[[Run], FaultRow]] = {

@@ -300,6 +300,15 @@ def read_evaluations(path: Path | None) -> list[dict[str, Any]]:
     return [] if path is None else read_journal(path)
 
 
+def last_evaluation_events(log: Path) -> dict[int, dict[str, Any]]:
+    """Evaluating process id -> its last logged event (``start`` or ``end``), from the
+    evaluation log ``log`` (none yet: empty)."""
+    last: dict[int, dict[str, Any]] = {}
+    for e in read_evaluations(log if log.exists() else None):
+        last[int(e["pid"])] = e
+    return last
+
+
 def audit(
     store: Path,
     evaluations_log: Path | None = None,
@@ -522,10 +531,7 @@ def _finished_count(store: Path) -> int:
 
 def _busy_pids(log: Path) -> set[int]:
     """Worker pids whose last logged evaluation started and has not ended."""
-    last: dict[int, str] = {}
-    for e in read_evaluations(log if log.exists() else None):
-        last[int(e["pid"])] = e["event"]
-    return {pid for pid, event in last.items() if event == "start"}
+    return {pid for pid, e in last_evaluation_events(log).items() if e["event"] == "start"}
 
 
 def _progress(c: SoakCounts, target: int) -> None:

@@ -18,6 +18,7 @@ import re
 import statistics
 import subprocess
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -49,14 +50,15 @@ def first_iteration_s(out: Path, budget: int) -> float:
     start = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     assert proc.stderr is not None
+    deadline = threading.Timer(TIMEOUT_S, proc.kill)  # also ends a child that prints nothing
+    deadline.start()
     try:
         for line in proc.stderr:
             if FIRST_ROW.match(line):
                 return time.perf_counter() - start
-            if time.perf_counter() - start > TIMEOUT_S:
-                break
-        raise RuntimeError(f"no first iteration row from {' '.join(cmd)}")
+        raise RuntimeError(f"no first iteration row within {TIMEOUT_S:g} s from {' '.join(cmd)}")
     finally:
+        deadline.cancel()
         proc.kill()
         proc.wait()
 

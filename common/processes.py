@@ -20,6 +20,14 @@ def altraj_command(*args: str) -> list[str]:
     return python_command("-m", "altraj.orchestrator.cli", *args)
 
 
+def proc_stat(pid: int) -> list[str]:
+    """The fields of Linux's ``/proc/<pid>/stat`` after the command name (which may hold
+    spaces and parentheses): [0] the state, [1] the parent pid, [11] / [12] user / system
+    CPU time [clock ticks] (proc(5)). OSError if the process is gone."""
+    with open(f"/proc/{pid}/stat") as stat:
+        return stat.read().rsplit(")", 1)[1].split()
+
+
 def spawn(commands: list[list[str]]) -> list[subprocess.Popen[bytes]]:
     """Start processes (stdin closed, stderr inherited, Zenoh logging at error level)."""
     env = dict(os.environ)

@@ -169,3 +169,15 @@ def test_startup_bench_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert doc["import_s"] < doc["first_iteration_s"]  # the launch imports the loop, then works
     assert "numpy" in doc["heavy_imports_ms"]
     assert main(["bench", "startup", "--repeats", "0"]) == 2
+
+
+def test_startup_bench_ends_a_launch_that_prints_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A study that hangs silently is killed at the timeout, not waited for forever."""
+    from altraj.bench import startup
+
+    monkeypatch.setattr(startup, "TIMEOUT_S", 0.5)
+    monkeypatch.setattr(startup, "python_command", lambda *args: ["sh", "-c", "exec sleep 60"])
+    with pytest.raises(RuntimeError, match=r"no first iteration row within 0\.5 s"):
+        startup.first_iteration_s(tmp_path / "s.h5", 21)

@@ -22,7 +22,7 @@ import pytest
 from fault_cluster import FaultCluster
 from zenoh_cluster import wait_for
 
-from altraj.common.processes import python_command
+from altraj.common.processes import proc_stat, python_command
 
 pytestmark = pytest.mark.zenoh
 
@@ -62,7 +62,7 @@ def solver_runs(log: Path) -> list[tuple[str, int, str, str, int]]:
 def pid_alive(pid: int) -> bool:
     """True while process ``pid`` exists and is not a zombie."""
     try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        state = proc_stat(pid)[0]
     except (OSError, IndexError):
         return False
     return state not in ("Z", "X")

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.stats import norm
 
 from altraj.bench.timing import machine
@@ -49,7 +50,13 @@ from altraj.orchestrator.reference import compute_reference, dense_of, exact_mod
 from altraj.orchestrator.store import TrajectoryArrays
 from altraj.orchestrator.study import Study
 
+Array = NDArray[np.float64]
+
 FIRST_PHASE_ITERATION = 5
+BOOTSTRAP_RESAMPLES = 2000
+"""Resamples of the studies for the coverage confidence intervals (:func:`coverage_ci`)."""
+CI_LEVEL = 0.95
+DIAGNOSTICS = ("z2", "b_share", "coverage_no_b", "coverage_bias", "coverage_gp_part")
 STAGNATION_SWEEP = (1e-4, 3e-5, 1e-5, 3e-6, 1e-6)
 """Stagnation tolerances replayed on the same studies (:func:`stagnation_sweep`)."""
 VARIABLES = ("alt", "mach")
@@ -72,7 +79,10 @@ class IterationRow:
     band_s: float | None
     mixture_s: float | None = None
     compared: dict[str, dict[str, list[float]]] = field(default_factory=dict)
-    """Per compared predictive calibration: its ``coverage`` and ``estimated_pct``."""
+    """Per compared predictive calibration: its ``coverage`` and ``estimated_pct`` (and
+    the :func:`diagnostics` of its estimate)."""
+    diagnostics: dict[str, list[float]] = field(default_factory=dict)
+    """:func:`diagnostics` of the configured estimate."""
 
 
 @dataclass
@@ -111,13 +121,50 @@ def compared_estimates(
         return {
             name: estimate_error(
                 lin,
-                PREDICTIVE_CALIBRATIONS.get(name)().calibrate(
+                PREDICTIVE_CALIBRATIONS.get(name)(study.config.infill.initial_points).calibrate(
                     study.bank, study.mixture, lin.z, raw
                 ),
                 estimate.discretisation,
             )
             for name in names
         }
+
+
+def known_bias_half_width(b: Array, s: Array, level: float, steps: int = 60) -> Array:
+    """Half-width c of the interval [-c, c] holding ``level`` of N(b, s^2) per element
+    (b the known integration error, s the GP part's sd): Phi((c - b) / s) -
+    Phi((-c - b) / s) = level, increasing in c, by bisection on [0, |b| + 4 s]."""
+    lo, hi = np.zeros_like(b), np.abs(b) + 4.0 * s
+    safe = np.where(s > 0.0, s, 1.0)
+    for _ in range(steps):
+        c = 0.5 * (lo + hi)
+        content = np.where(s > 0.0, norm.cdf((c - b) / safe) - norm.cdf((-c - b) / safe), 1.0)
+        lo, hi = np.where(content < level, c, lo), np.where(content < level, hi, c)
+    return np.where(s > 0.0, hi, np.abs(b))
+
+
+def diagnostics(estimate: ErrorEstimate, true_values: Array, level: float) -> dict[str, list]:
+    """Per variable (h, Mach) at one iteration, over the estimate's nodes: ``z2`` the mean
+    squared z-score of the true error e (a calibrated Gaussian estimate gives ~1; the
+    variance factor it is off by), ``b_share`` the mean share b^2 / sd^2 of the
+    integration-error term in the variance, and the coverage of three ways to use b:
+    ``coverage_no_b`` |e| <= z s (s^2 = sd^2 - b^2, the GP part alone), ``coverage_bias``
+    |e| <= c with c the ``level`` half-width of N(b, s^2) (b as the known bias it is,
+    :func:`known_bias_half_width`), ``coverage_gp_part`` |e - b| <= z s (the GP part
+    of the error against its own sd)."""
+    z = float(norm.ppf(0.5 + level / 2))
+    e, sd = true_values - estimate.values, estimate.sd
+    b = np.zeros_like(e) if estimate.discretisation is None else estimate.discretisation
+    s = np.sqrt(np.maximum(sd**2 - b**2, 0.0))
+    tiny = np.finfo(float).tiny
+    out = {
+        "z2": np.mean(e**2 / np.maximum(sd**2, tiny), axis=0),
+        "b_share": np.mean(b**2 / np.maximum(sd**2, tiny), axis=0),
+        "coverage_no_b": np.mean(np.abs(e) <= z * s, axis=0),
+        "coverage_bias": np.mean(np.abs(e) <= known_bias_half_width(b, s, level), axis=0),
+        "coverage_gp_part": np.mean(np.abs(e - b) <= z * s, axis=0),
+    }
+    return {k: v.tolist() for k, v in out.items()}
 
 
 def run_study(
@@ -150,6 +197,7 @@ def run_study(
                 "coverage": (np.abs(true_values - e.values) <= z * e.sd).mean(axis=0).tolist(),
                 "estimated_pct": e.mean_error_pct(confidence).tolist(),
             }
+            | diagnostics(e, true_values, level)
             for name, e in compared_estimates(study, estimate, compare or []).items()
         }
         band_cov = None
@@ -169,6 +217,7 @@ def run_study(
                 band_s=attrs.get("band_s"),
                 mixture_s=attrs.get("mixture_s"),
                 compared=compared,
+                diagnostics=diagnostics(estimate, true_values, level),
             )
         )
 
@@ -231,23 +280,92 @@ def error_stop_index(rows: list[IterationRow], tolerance: float) -> int | None:
 
 
 def _coverage(rows: list[IterationRow], attr: str = "coverage") -> dict[str, Any]:
-    values = [getattr(r, attr) for r in rows if getattr(r, attr) is not None]
+    values = [v for r in rows if (v := _row_values(r, attr)) is not None]
     if not values:
         return {"alt": None, "mach": None, "iterations": 0}
     mean = np.mean(values, axis=0)
     return {"alt": float(mean[0]), "mach": float(mean[1]), "iterations": len(values)}
 
 
+def _row_values(row: IterationRow, key: str) -> list[float] | None:
+    """The row's (h, Mach) ``key``: an attribute (coverage, band_coverage) or one of
+    its :data:`DIAGNOSTICS`."""
+    if key in DIAGNOSTICS:
+        return row.diagnostics.get(key)
+    return getattr(row, key)
+
+
+def phases_by_study(
+    studies: list[StudyRows], config: StudyConfig
+) -> dict[str, list[list[IterationRow]]]:
+    """Each study's rows from iteration :data:`FIRST_PHASE_ITERATION` on, split at its
+    replayed stagnation stop: "before_stagnation", "after_stagnation" and "overall"
+    (both), one list of rows per study."""
+    out: dict[str, list[list[IterationRow]]] = {
+        "before_stagnation": [],
+        "after_stagnation": [],
+        "overall": [],
+    }
+    for s in studies:
+        k_stag = stagnation_index(s.rows, config.stop.tolerance, config.stop.patience)
+        tail = list(enumerate(s.rows[FIRST_PHASE_ITERATION:], FIRST_PHASE_ITERATION))
+        after = [r for k, r in tail if k_stag is not None and k >= k_stag]
+        before = [r for k, r in tail if k_stag is None or k < k_stag]
+        out["before_stagnation"].append(before)
+        out["after_stagnation"].append(after)
+        out["overall"].append(before + after)
+    return out
+
+
+def coverage_ci(
+    groups: list[list[IterationRow]], key: str = "coverage", seed: int = 0
+) -> dict[str, list[float] | None]:
+    """Percentile :data:`CI_LEVEL` interval of a phase cell's pooled mean of ``key`` per
+    variable by the cluster bootstrap over studies (Davison & Hinkley 1997, Sec. 3.8):
+    the studies are resampled with replacement, :data:`BOOTSTRAP_RESAMPLES` times, and
+    their rows pooled, so the within-study correlation of the iterations (and of the
+    nodes of one trajectory) is kept; the seeds are the independent unit."""
+    sums, counts = [], []
+    for rows in groups:
+        values = [v for r in rows if (v := _row_values(r, key)) is not None]
+        sums.append(np.sum(values, axis=0) if values else np.zeros(len(VARIABLES)))
+        counts.append(len(values))
+    if sum(counts) == 0:
+        return {v: None for v in VARIABLES}
+    rng = np.random.default_rng(seed)
+    picks = rng.integers(0, len(groups), size=(BOOTSTRAP_RESAMPLES, len(groups)))
+    total = np.asarray(counts, dtype=float)[picks].sum(axis=1)
+    pooled = np.asarray(sums)[picks].sum(axis=1) / np.maximum(total, 1.0)[:, None]
+    pooled = pooled[total > 0]
+    tails = [(1.0 - CI_LEVEL) / 2, (1.0 + CI_LEVEL) / 2]
+    bounds = np.quantile(pooled, tails, axis=0)  # (2, variables)
+    return {v: bounds[:, q].tolist() for q, v in enumerate(VARIABLES)}
+
+
+def phase_diagnostics(phases: dict[str, list[list[IterationRow]]]) -> dict[str, Any]:
+    """Per phase, the pooled mean of each of :data:`DIAGNOSTICS` (h, Mach) and the median
+    over iterations of ``z2`` (heavy-tailed: a few iterations with errors of many sd)."""
+    out: dict[str, Any] = {}
+    for phase, groups in phases.items():
+        rows = [r for g in groups for r in g]
+        cell = {key: _coverage(rows, key) for key in DIAGNOSTICS}
+        z2 = [r.diagnostics["z2"] for r in rows if "z2" in r.diagnostics]
+        cell["z2_median"] = np.median(z2, axis=0).tolist() if z2 else None
+        out[phase] = cell
+    return out
+
+
 def summarise(studies: list[StudyRows], config: StudyConfig, level: float) -> dict[str, Any]:
-    """Coverage overall and per phase, the replayed stops and the cost (JSON-able)."""
-    phases: dict[str, list[IterationRow]] = {"before_stagnation": [], "after_stagnation": []}
+    """Coverage overall and per phase with bootstrap intervals, the replayed stops and
+    the cost (JSON-able)."""
+    by_study = phases_by_study(studies, config)
+    phases = {
+        p: [r for g in by_study[p] for r in g] for p in ("before_stagnation", "after_stagnation")
+    }
     error_stops, stagnation_stops = [], []
     tol = config.stop.error_tolerance
     for s in studies:
         k_stag = stagnation_index(s.rows, config.stop.tolerance, config.stop.patience)
-        for k, row in enumerate(s.rows[FIRST_PHASE_ITERATION:], FIRST_PHASE_ITERATION):
-            after = k_stag is not None and k >= k_stag
-            phases["after_stagnation" if after else "before_stagnation"].append(row)
         replays = ((error_stop_index(s.rows, tol), error_stops), (k_stag, stagnation_stops))
         for index, out in replays:
             row = None if index is None else s.rows[index]
@@ -271,6 +389,8 @@ def summarise(studies: list[StudyRows], config: StudyConfig, level: float) -> di
     return {
         "nominal": level,
         "coverage": _coverage(overall) | {p: _coverage(v) for p, v in phases.items()},
+        "coverage_ci": {p: coverage_ci(g) for p, g in by_study.items()},
+        "diagnostics": phase_diagnostics(by_study),
         "coverage_all_iterations": _coverage(rows),
         "sample_band_coverage": _coverage(overall, "band_coverage")
         | {p: _coverage(v, "band_coverage") for p, v in phases.items()},
@@ -320,6 +440,7 @@ def compared_summaries(
                         r,
                         coverage=r.compared[name]["coverage"],
                         estimated_pct=r.compared[name]["estimated_pct"],
+                        diagnostics={k: r.compared[name][k] for k in DIAGNOSTICS},
                     )
                     for r in s.rows
                 ],
@@ -327,12 +448,18 @@ def compared_summaries(
             for s in studies
         ]
         summary = summarise(swapped, config, level)
-        out[name] = {"coverage": summary["coverage"], "error_stop": summary["error_stop"]}
+        out[name] = {
+            key: summary[key] for key in ("coverage", "coverage_ci", "diagnostics", "error_stop")
+        }
     return out
 
 
 def _fmt(value: float | None) -> str:
     return "-" if value is None else f"{value:.1%}"
+
+
+def _fmt_ci(bounds: list[float] | None) -> str:
+    return "" if bounds is None else f"[{bounds[0]:.1%}, {bounds[1]:.1%}]"
 
 
 def markdown(summary: dict[str, Any]) -> str:
@@ -342,16 +469,16 @@ def markdown(summary: dict[str, Any]) -> str:
         "| phase | iterations | nominal | coverage h | coverage Mach |",
         "|---|---|---|---|---|",
     ]
-    for phase in ("before_stagnation", "after_stagnation"):
-        c = cov[phase]
+    ci = summary["coverage_ci"]
+    for phase, c, label in (
+        ("before_stagnation", cov["before_stagnation"], "before_stagnation"),
+        ("after_stagnation", cov["after_stagnation"], "after_stagnation"),
+        ("overall", cov, f"overall (it. >= {FIRST_PHASE_ITERATION})"),
+    ):
+        cells = [f"{_fmt(c[v])} {_fmt_ci(ci[phase][v])}" for v in VARIABLES]
         lines.append(
-            f"| {phase} | {c['iterations']} | {summary['nominal']:.0%} | {_fmt(c['alt'])} "
-            f"| {_fmt(c['mach'])} |"
+            f"| {label} | {c['iterations']} | {summary['nominal']:.0%} | {cells[0]} | {cells[1]} |"
         )
-    lines.append(
-        f"| overall (it. >= {FIRST_PHASE_ITERATION}) | {cov['iterations']} "
-        f"| {summary['nominal']:.0%} | {_fmt(cov['alt'])} | {_fmt(cov['mach'])} |"
-    )
     stop = summary["error_stop"]
     lines += ["", "| stop | seed | calls | true error h / Mach [%] |", "|---|---|---|---|"]
     stagnation = summary["stagnation_stop"]["stops"]

@@ -355,7 +355,9 @@ def surrogate_error(
     integration error (:mod:`altraj.orchestrator.core.integration_error`)."""
     lin = linearise(config, bank, trajectory, bank.output_scale)
     b = discretisation_error(config, bank, lin.t, lin.values)
-    calibration = PREDICTIVE_CALIBRATIONS.get(config.surrogate.predictive_calibration)()
+    calibration = PREDICTIVE_CALIBRATIONS.get(config.surrogate.predictive_calibration)(
+        config.infill.initial_points
+    )
     with blas_policy():
         covariance = mixture_covariance(bank, mixture, lin.z)
         covariance = calibration.calibrate(bank, mixture, lin.z, covariance)

@@ -127,9 +127,14 @@ def loo_z_squared(
 
 class PredictiveCalibration(ABC):
     """Rescales the surrogate outputs' error covariance at query points (a registered
-    piece: ``surrogate.predictive_calibration``)."""
+    piece: ``surrogate.predictive_calibration``). ``initial_points``: how many of the
+    bank's first training points are the initial design (``infill.initial_points``;
+    the rest were chosen along trajectories), for calibrations that tell them apart."""
 
     name: str
+
+    def __init__(self, initial_points: int = 0) -> None:
+        self.initial_points = initial_points
 
     @abstractmethod
     def variance_factors(
@@ -224,3 +229,47 @@ class KrigingLooCalibration(PredictiveCalibration):
             w = _explained_shares(bank, j, u, plug_in[1][:, j])  # (m, n)
             out[j] = (1.0 + w @ z2[:, j]) / (1.0 + w.sum(axis=1))
         return out
+
+
+def _innovations_of_factor(chol: Array, alpha: Array) -> tuple[Array, Array]:
+    """(residual (n,), variance (n,)) of each training point's prediction from the points
+    before it in training order (the prequential or one-step-ahead predictive, fixed
+    hyperparameters), from the lower Cholesky factor L of K and alpha = K^-1 y: with
+    v = L^-1 y = L^T alpha the innovations, y_i - E[y_i | y_<i] = L_ii v_i and
+    Var[y_i | y_<i] = L_ii^2 (the Cholesky factor is the sequential conditioning;
+    e.g. R&W Sec. 5.4.2 and A.2, Gelman et al., BDA 3rd ed., Sec. 7.2)."""
+    d = np.diag(chol)
+    return d * (chol.T @ alpha), d**2
+
+
+def prequential_z_squared(bank: GPBank, mixture: HyperparameterMixture | None) -> Array:
+    """(n, 4) squared standardised one-step-ahead residuals of every training point under
+    the predictive the error estimate uses (:func:`_innovations_of_factor`; under the
+    mixture about the plug-in residual, as :func:`loo_z_squared` does for LOO)."""
+    out = np.empty((bank.n_train, N_Y))
+    for j in range(N_Y):
+        residual, variance = _innovations_of_factor(bank.cholesky_factor(j), bank.weights[:, j])
+        if mixture is not None:
+            w = np.where(mixture.weights[:, j] >= NEGLIGIBLE_WEIGHT, mixture.weights[:, j], 0.0)
+            w /= w.sum()
+            draws, spread = mixture.factors[j], np.zeros_like(variance)
+            for k in np.flatnonzero(w > 0.0):
+                r_k, var_k = _innovations_of_factor(draws.chol[k], draws.alpha[k])
+                spread += w[k] * (var_k + (r_k - residual) ** 2)
+            variance = spread
+        out[:, j] = residual**2 / variance
+    return out
+
+
+@PREDICTIVE_CALIBRATIONS.register("prequential")
+class PrequentialCalibration(PredictiveCalibration):
+    """One factor per output: the mean squared one-step-ahead z-score of the points chosen
+    along trajectories (training points after the initial design, each predicted from
+    the points before it), shrunk to 1 by one pseudo-point."""
+
+    def variance_factors(
+        self, bank: GPBank, mixture: HyperparameterMixture | None, z: Array
+    ) -> Array | None:
+        z2 = prequential_z_squared(bank, mixture)[self.initial_points :]
+        factor = (1.0 + z2.sum(axis=0)) / (1.0 + len(z2))
+        return np.repeat(factor[:, None], len(z), axis=1)

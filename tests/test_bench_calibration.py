@@ -5,7 +5,18 @@ from __future__ import annotations
 
 import json
 
-from altraj.bench.calibration import IterationRow, StudyRows, stagnation_sweep
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+from scipy.stats import norm
+
+from altraj.bench.calibration import (
+    IterationRow,
+    StudyRows,
+    coverage_ci,
+    known_bias_half_width,
+    stagnation_sweep,
+)
 from altraj.orchestrator.cli import main
 
 
@@ -27,6 +38,12 @@ def test_calibration_bench_json(capsys, tmp_path):
     assert cost["estimate_and_mixture_over_trajectory_median"] >= max(
         cost["estimate_over_trajectory_median"], cost["mixture_over_trajectory_median"]
     )
+    for phase in ("overall", "before_stagnation"):  # one study: the interval is the value
+        lo, hi = doc["coverage_ci"][phase]["alt"]
+        value = cov["alt"] if phase == "overall" else cov[phase]["alt"]
+        assert lo == pytest.approx(value) and hi == pytest.approx(value)
+    assert doc["diagnostics"]["overall"]["z2"]["alt"] > 0
+    assert set(compared["loo-kriging"]) >= {"coverage_ci", "diagnostics"}
     row = doc["studies"][0]["rows"][-1]
     assert row["estimated_pct"][0] > 0 and row["true_pct"][0] > 0
     assert json.loads((tmp_path / "c.json").read_text())["seeds"] == 1
@@ -64,3 +81,33 @@ def test_stagnation_sweep_replays_each_tolerance_on_the_same_rows():
     assert (loose["reached"], loose["median_calls"], loose["reliability"]) == (2, 26.5, 0.0)
     assert (tight["reached"], tight["median_calls"], tight["reliability"]) == (2, 30.5, 1.0)
     assert never["reached"] == 0 and never["median_calls"] is None
+
+
+def test_known_bias_half_width_holds_the_level_of_the_shifted_normal():
+    b = np.array([0.0, 0.3, -1.0, 2.5, 0.7])
+    s = np.array([1.0, 1.0, 0.5, 1.0, 0.0])
+    c = known_bias_half_width(b, s, 0.9)
+    assert c[0] == pytest.approx(norm.ppf(0.95), rel=1e-9)  # no bias: the usual z s
+    assert c[-1] == pytest.approx(0.7)  # no GP part: the bias itself
+    for bi, si, ci in zip(b[1:4], s[1:4], c[1:4], strict=True):
+
+        def excess(x, bi=bi, si=si):
+            return norm.cdf((x - bi) / si) - norm.cdf((-x - bi) / si) - 0.9
+
+        assert ci == pytest.approx(brentq(excess, 0.0, 20.0), rel=1e-9)
+
+
+def _coverage_row(coverage: float) -> IterationRow:
+    return IterationRow(20, None, [0.0, 0.0], [0.0, 0.0], [coverage, 1.0], None, 1.0, 1.0, None)
+
+
+def test_coverage_ci_resamples_studies_not_iterations():
+    """Ten studies, half covering every node and half none: the interval of the pooled
+    coverage is about 0.5 +- 1.96 sqrt(0.25 / 10); repeating each study's row 50 times
+    (correlated iterations) must not narrow it, and a constant coverage has no width."""
+    few = [[_coverage_row(float(k % 2))] for k in range(10)]
+    many = [rows * 50 for rows in few]
+    lo, hi = coverage_ci(few)["alt"]
+    assert 0.15 < lo < 0.35 and 0.65 < hi < 0.85
+    assert coverage_ci(many)["alt"] == pytest.approx([lo, hi])
+    assert coverage_ci(many)["mach"] == pytest.approx([1.0, 1.0])

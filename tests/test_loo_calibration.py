@@ -21,8 +21,10 @@ from altraj.orchestrator.core.gp import GPBank, squared_differences
 from altraj.orchestrator.core.loo_calibration import (
     PREDICTIVE_CALIBRATIONS,
     _explained_shares,
+    _innovations_of_factor,
     loo_moments,
     loo_z_squared,
+    prequential_z_squared,
 )
 from altraj.orchestrator.core.stacked_gp import factorise
 
@@ -45,11 +47,15 @@ def fixed_bank(n: int, seed: int = 0) -> tuple[GPBank, np.ndarray, np.ndarray]:
 def refit_without(bank: GPBank, x: np.ndarray, y_std: np.ndarray, i: int, j: int, query):
     """scikit-learn GP of output j at the bank's hyperparameters (fixed) on all points but
     i, standardised units of the full set: the brute force the closed forms shortcut."""
+    return refit_on(bank, x, y_std, np.arange(len(x)) != i, j, query)
+
+
+def refit_on(bank: GPBank, x: np.ndarray, y_std: np.ndarray, keep, j: int, query):
+    """:func:`refit_without` on the points ``keep`` (index or mask)."""
     theta = bank.theta[j]
     kernel = sk_kernels.ConstantKernel(np.exp(theta[N_Z]), "fixed") * sk_kernels.Matern(
         np.exp(theta[:N_Z]), "fixed", nu=2.5
     ) + sk_kernels.WhiteKernel(bank.noise_variance[j], "fixed")
-    keep = np.arange(len(x)) != i
     gp = GaussianProcessRegressor(kernel, alpha=0.0, normalize_y=False, optimizer=None)
     return gp.fit(x[keep], y_std[keep, j]).predict(query, return_cov=True)
 
@@ -62,6 +68,28 @@ def test_closed_form_loo_equals_refits_without_each_point():
             mean, cov = refit_without(bank, x, y_std, i, j, x[i : i + 1])
             assert residual[i, j] == pytest.approx(y_std[i, j] - mean[0], rel=1e-6, abs=1e-8)
             assert variance[i, j] == pytest.approx(cov[0, 0], rel=1e-6)
+
+
+def test_one_step_ahead_residuals_equal_refits_on_the_preceding_points():
+    """y_i - E[y_i | y_<i] and Var[y_i | y_<i] from the Cholesky factor equal a
+    scikit-learn GP fitted on the first i points (hyperparameters fixed)."""
+    bank, x, y_std = fixed_bank(18, seed=2)
+    for j in (0, 3):
+        residual, variance = _innovations_of_factor(bank.cholesky_factor(j), bank.weights[:, j])
+        for i in range(1, len(x)):
+            mean, cov = refit_on(bank, x, y_std, np.arange(i), j, x[i : i + 1])
+            assert residual[i] == pytest.approx(y_std[i, j] - mean[0], rel=1e-6, abs=1e-8)
+            assert variance[i] == pytest.approx(cov[0, 0], rel=1e-6)
+
+
+def test_prequential_factor_counts_only_the_points_after_the_initial_design():
+    bank, x, _ = fixed_bank(20, seed=4)
+    z = x[:3]
+    z2 = prequential_z_squared(bank, None)
+    none_after = PREDICTIVE_CALIBRATIONS.get("prequential")(20).variance_factors(bank, None, z)
+    np.testing.assert_array_equal(none_after, 1.0)  # nothing after the design: factor 1
+    five = PREDICTIVE_CALIBRATIONS.get("prequential")(15).variance_factors(bank, None, z)
+    np.testing.assert_allclose(five[:, 0], (1.0 + z2[15:].sum(axis=0)) / 6.0)
 
 
 def test_explained_shares_equal_the_leave_one_out_posterior_correlation():
@@ -88,6 +116,9 @@ def test_mixture_z_squared_of_a_single_draw_is_the_plug_in_one():
     )
     one = HyperparameterMixture(bank, factors, np.ones((1, N_Y)), x, y)
     np.testing.assert_allclose(loo_z_squared(bank, one), loo_z_squared(bank, None), rtol=1e-6)
+    np.testing.assert_allclose(
+        prequential_z_squared(bank, one), prequential_z_squared(bank, None), rtol=1e-6
+    )
 
 
 def calibrated_coverage(name: str, n: int, reps: int, seed: int) -> float:

@@ -521,6 +521,31 @@ def _ratio_note(cost: dict[str, Any]) -> str:
     return "".join(parts)
 
 
+def saved_studies(paths: list[Path]) -> tuple[list[StudyRows], list[str]]:
+    """The studies of earlier runs' ``--out`` files (one scenario, distinct seeds) and the
+    calibrations every row of them compared; UserError for a file that is not one."""
+    studies: list[StudyRows] = []
+    for path in paths:
+        try:
+            saved = json.loads(path.read_text())["studies"]
+            studies += [
+                StudyRows(
+                    int(s["seed"]), float(s["wall_s"]), [IterationRow(**r) for r in s["rows"]]
+                )
+                for s in saved
+            ]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise UserError(f"--merge {path}: not a calibration bench --out file ({exc})") from exc
+    seeds = [s.seed for s in studies]
+    if len(set(seeds)) != len(seeds):
+        raise UserError(f"--merge: a seed appears twice ({sorted(seeds)})")
+    rows = [r for s in studies for r in s.rows]
+    compare = [
+        name for name in (rows[0].compared if rows else {}) if all(name in r.compared for r in rows)
+    ]
+    return sorted(studies, key=lambda s: s.seed), compare
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_argument(parser)
     parser.add_argument("--seeds", type=int, default=5, help="initial DoEs (seeds 0..N-1)")
@@ -536,6 +561,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="also score these predictive calibrations on the same studies, comma-separated "
         "(surrogate.predictive_calibration names, e.g. none,loo-local)",
     )
+    parser.add_argument(
+        "--merge",
+        type=Path,
+        nargs="+",
+        default=None,
+        help="summarise the studies saved by earlier runs' --out (one scenario, distinct "
+        "seeds) instead of running any; the scenario or config gives the stop settings",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
 
@@ -548,20 +581,23 @@ def run(args: argparse.Namespace) -> int:
         if name not in PREDICTIVE_CALIBRATIONS:
             known = ", ".join(PREDICTIVE_CALIBRATIONS.names())
             raise UserError(f"--compare-calibrations: unknown {name!r}; known: {known}")
-    reference = compute_reference(config).trajectory
-    studies = []
-    for seed in range(args.first_seed, args.first_seed + args.seeds):
-        rows = run_study(study_config(base, seed, args), seed, reference, args.level, compare)
-        if not args.json:
-            print(f"seed {seed}: {len(rows.rows)} iterations, {rows.wall_s:.0f} s", flush=True)
-        studies.append(rows)
+    if args.merge:
+        studies, compare = saved_studies(args.merge)
+    else:
+        studies = []
+        reference = compute_reference(config).trajectory
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
+            rows = run_study(study_config(base, seed, args), seed, reference, args.level, compare)
+            if not args.json:
+                print(f"seed {seed}: {len(rows.rows)} iterations, {rows.wall_s:.0f} s", flush=True)
+            studies.append(rows)
     summary = summarise(studies, config, args.level)
     if compare:
         summary["compared_calibrations"] = compared_summaries(studies, config, args.level, compare)
     payload = {
         "machine": machine(),
         "scenario": getattr(args, "scenario", None) or getattr(args, "config", None) or "default",
-        "seeds": args.seeds,
+        "seeds": len(studies),
         **summary,
         "studies": [
             {"seed": s.seed, "wall_s": s.wall_s, "rows": [asdict(r) for r in s.rows]}

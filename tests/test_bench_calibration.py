@@ -47,6 +47,17 @@ def test_calibration_bench_json(capsys, tmp_path):
     row = doc["studies"][0]["rows"][-1]
     assert row["estimated_pct"][0] > 0 and row["true_pct"][0] > 0
     assert json.loads((tmp_path / "c.json").read_text())["seeds"] == 1
+    assert main(["bench", "calibration", "--merge", str(tmp_path / "c.json"), "--json"]) == 0
+    merged = json.loads(capsys.readouterr().out)  # the saved rows give the same summary
+    for key in ("coverage", "coverage_ci", "diagnostics", "error_stop", "compared_calibrations"):
+        assert merged[key] == doc[key]
+
+
+def test_merge_refuses_a_file_that_is_not_a_bench_output(capsys, tmp_path):
+    (tmp_path / "x.json").write_text('{"studies": [{"seed": 0}]}')
+    assert main(["bench", "calibration", "--merge", str(tmp_path / "x.json")]) == 2
+    err = capsys.readouterr().err
+    assert "not a calibration bench --out file" in err and "Traceback" not in err
 
 
 def test_calibration_bench_refuses_an_unknown_calibration_before_any_study(capsys):

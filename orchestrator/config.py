@@ -215,8 +215,8 @@ class SurrogateConfig(_Section):
     predictive_calibration: str = Field(
         "none",
         description="a registered rescaling of the error estimate's output covariance by "
-        "leave-one-out residuals (orchestrator/core/loo_calibration.py): none, loo-global, "
-        "loo-local, loo-kriging",
+        "leave-one-out or one-step-ahead residuals (orchestrator/core/loo_calibration.py): "
+        "none, loo-global, loo-local, loo-kriging, prequential",
     )
 
     @field_validator("update_policy")

@@ -41,13 +41,23 @@ whenever C_j is):
   weights screen distant points, so the factor is local even at long length scales
   (measured on the example ascent, CD: early-flight nodes 0.9-2.6, the rest 0.3-0.6
   at n = 34-46).
+* ``prequential``: f_j = (1 + sum_{i >= n0} z_ij^2) / (1 + n - n0) with z_i the
+  one-step-ahead (prequential, Dawid 1984) residual of training point i predicted from
+  the points before it in training order (:func:`_innovations_of_factor`), for the
+  points after the initial design (n0 = ``infill.initial_points``): the points chosen
+  along the trajectories, each scored out of sample (the hyperparameters are still
+  those fitted on all points). Under the mixture as for LOO.
 
 Measured (docs/band.md, "Leave-one-out recalibration", 20 seeds per scenario): none of
 the three brings the early-flight coverage up, because the training points' LOO
 residuals are not where the trajectory is confidently wrong (the mixture's mean LOO
 z^2 is mostly 0.1-0.9 while the early nodes' CD errors are 1.3-3.4 sd): ``loo-
 global`` and ``loo-local`` shrink the estimate and lose 4-13 coverage points,
-``loo-kriging`` changes every cell by under 2 points. The default is ``none``.
+``loo-kriging`` changes every cell by under 2 points. ``prequential`` (docs/band.md,
+"Noise of the coverage figures", held-out seeds 10-29) shrinks too: the points chosen
+along the trajectories are predicted better than the mixture claims (mean z^2 < 1),
+while the trajectory's error before the stagnation point is 2.4x its estimated
+variance (example ascent), so it loses 12 points there. The default is ``none``.
 """
 
 from __future__ import annotations

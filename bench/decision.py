@@ -6,9 +6,11 @@ One decision is what the loop does between two batches of exact calls:
    n - 4 (fitted cold, or above ``--cold-max`` conditioned at a cold fit's
    hyperparameters), either by a full warm-started re-optimisation (the paper, the
    ``always`` update policy) or, between re-optimisations of the ``every_k`` and
-   ``gradient`` policies, by growing the Cholesky factors (``GPBank.update``) plus
-   one likelihood-gradient check (``GPBank.projected_gradient``; the ``every_k``
-   policy does not need it, so its decision is that much cheaper);
+   ``gradient`` policies, by growing the Cholesky factors (``GPBank.update``), for
+   ``gradient`` with the kept inverses K^-1 (``GPBank.keep_inverses``: computed by the
+   policy's last re-optimisation, grown here), plus one likelihood-gradient check
+   (``GPBank.projected_gradient``; the ``every_k`` policy needs neither, so its
+   decision is that much cheaper);
 2. integrate the surrogate trajectory (``integrate_trajectory`` on the bank);
 3. the four predictive variances at its accepted steps;
 4. the selection (``select_gp``, deduplicated against the DoE).
@@ -155,8 +157,9 @@ class DecisionTiming:
     Three decisions: refit every iteration (``refit`` + the rest: ``total_s``, the
     ``always`` policy), and between re-optimisations the incremental one (``update``
     of the factors by the last BATCH points + the rest: ``update_total_s``, the
-    ``every_k`` policy) and that plus one ``gradient`` check (``policy_total_s``, the
-    ``gradient`` policy). ``refit_s`` is a full (warm-started) re-optimisation, None
+    ``every_k`` policy) and for the ``gradient`` policy the update growing the kept
+    inverses too (``tracked_update_s``) plus one check (``gradient_s``): its total is
+    ``policy_total_s``. ``refit_s`` is a full (warm-started) re-optimisation, None
     above ``--refit-max`` points; ``cold_fit_s`` None above ``--cold-max`` (the bank
     then starts from the hyperparameters of a cold fit on the first --cold-max points).
     """
@@ -166,6 +169,7 @@ class DecisionTiming:
     cold_fit_s: float | None
     refit_s: float | None
     update_s: float
+    tracked_update_s: float
     gradient_s: float
     trajectory_s: float
     variance_s: float
@@ -191,7 +195,7 @@ class DecisionTiming:
     @property
     def policy_parts(self) -> dict[str, float]:
         return {
-            "update": self.update_s,
+            "update": self.tracked_update_s,
             "gradient": self.gradient_s,
             "trajectory": self.trajectory_s,
             "variance": self.variance_s,
@@ -267,7 +271,10 @@ def time_parts(
         )
         evaluations = sum(s.n_evaluations for s in summaries)
     bank, _, update_s = _on_copies(start, repeats, lambda b: b.update(doe.z, doe.y))
-    _, gradient_s = result_and_median_s(bank.projected_gradient, repeats)
+    tracking = copy.deepcopy(start)
+    tracking.keep_inverses()  # as the gradient policy's last re-optimisation left it
+    tracked, _, tracked_update_s = _on_copies(tracking, repeats, lambda b: b.update(doe.z, doe.y))
+    _, gradient_s = result_and_median_s(tracked.projected_gradient, repeats)
     traj, trajectory_s = result_and_median_s(lambda: integrate_trajectory(config, bank), repeats)
     variance, variance_s = result_and_median_s(lambda: bank.predict_variance(traj.z), repeats)
     domain = config.domain.to_domain()
@@ -281,13 +288,14 @@ def time_parts(
         cold_fit_s=cold_s,
         refit_s=refit_s,
         update_s=update_s,
+        tracked_update_s=tracked_update_s,
         gradient_s=gradient_s,
         trajectory_s=trajectory_s,
         variance_s=variance_s,
         selection_s=selection_s,
         total_s=None if refit_s is None else refit_s + rest,
         update_total_s=update_s + rest,
-        policy_total_s=update_s + gradient_s + rest,
+        policy_total_s=tracked_update_s + gradient_s + rest,
         lml_evaluations=evaluations,
         steps=len(traj.t),
         rhs_evaluations=traj.rhs_evaluations,
@@ -312,6 +320,7 @@ def decision_table(timings: list[DecisionTiming]) -> str:
             _ms(d.refit_s),
             "-" if d.lml_evaluations is None else d.lml_evaluations,
             _ms(d.update_s, 2),
+            _ms(d.tracked_update_s, 2),
             _ms(d.gradient_s),
             _ms(d.trajectory_s),
             f"{d.rhs_evaluations}/{d.steps}",
@@ -330,6 +339,7 @@ def decision_table(timings: list[DecisionTiming]) -> str:
         "warm refit [ms]",
         "LML evals",
         "update [ms]",
+        "update, K^-1 kept [ms]",
         "gradient [ms]",
         "trajectory [ms]",
         "RHS/steps",

@@ -126,8 +126,13 @@ def squared_differences(x: Array) -> Array:
     Row d holds (x_ad - x_bd)^2 for all pairs (a, b), flattened in C order, so that
     the scaled squared distances for any length scales are one matrix-vector product.
     """
-    diff = x[:, None, :] - x[None, :, :]
-    return np.ascontiguousarray((diff * diff).reshape(-1, x.shape[1]).T)
+    n, d = x.shape
+    out = np.empty((d, n * n))
+    for dim in range(d):  # row by row: no (n, n, d) temporary, no transposing copy
+        row = out[dim].reshape(n, n)
+        np.subtract(x[:, dim, None], x[None, :, dim], out=row)
+        row *= row
+    return out
 
 
 @dataclass(frozen=True)
@@ -135,13 +140,17 @@ class _Factor:
     """One GP factorised on its (standardised) training outputs.
 
     ``chol`` (n, n) lower Cholesky factor of K + (sigma2 + jitter) I, ``alpha`` (n,)
-    = that matrix's inverse times y, ``log_marginal_likelihood`` R&W eq. 2.30 [nats].
+    = that matrix's inverse times y, ``log_marginal_likelihood`` R&W eq. 2.30 [nats];
+    ``inverse`` (n, n) Fortran-ordered, whose lower triangle is (K + (sigma2 + jitter)
+    I)^-1 (the strict upper one is scratch), when the bank keeps it for the gradient
+    check (:meth:`GPBank.keep_inverses`), else None.
     """
 
     chol: Array
     alpha: Array
     jitter: float
     log_marginal_likelihood: float
+    inverse: Array | None = None
 
 
 def _factor(K: Array, noise: float, y: Array) -> _Factor:
@@ -167,6 +176,43 @@ def _upper_weights(n: int) -> Array:
     return weights
 
 
+def _inverse_lower(chol: Array) -> Array:
+    """(L L^T)^-1 from the lower factor L (n, n): a new Fortran-ordered array whose lower
+    triangle is the inverse (``dpotri``, O(n^3); the strict upper triangle is L's, zero)."""
+    inverse = np.array(chol, order="F")
+    if potri(inverse) != 0:
+        raise np.linalg.LinAlgError("dpotri: the factor is singular")
+    return inverse
+
+
+def _extend_inverse(inverse: Array, chol: Array, B: Array, C: Array) -> Array:
+    """The inverse of the grown matrix from the old one, O(n^2 k) for k new points.
+
+    With the grown factor [[L, 0], [B, C]] (:func:`_extend_factor`) its inverse is
+    [[L^-1, 0], [-H, C^-1]] with H = C^-1 B L^-1 (k, n), so (block multiplication, as in
+    Golub & Van Loan Sec. 4.2.9 for the factor itself)
+
+        K'^-1 = [[K^-1 + H^T H, -H^T C^-1], [-C^-T H, C^-T C^-1]].
+
+    H comes from triangular solves with the factors, not from the old inverse, so the
+    new rows carry no accumulated error; the old block gains the exact rank-k term.
+    ``inverse``, ``chol`` (n, n): the old inverse (lower triangle) and factor; B (k, n),
+    C (k, k) the new rows of the factor. Returns a new (n + k, n + k) Fortran-ordered
+    array, lower triangle meaningful (tests/test_gp_inverse.py: within rounding of a
+    fresh ``dpotri`` of the grown factor).
+    """
+    n, k = chol.shape[0], C.shape[0]
+    BLinv = solve_triangular(chol, B.T, lower=True, trans="T", check_finite=False).T
+    H = solve_triangular(C, BLinv, lower=True, check_finite=False)
+    grown = np.empty((n + k, n + k), order="F")
+    np.matmul(H.T, H, out=grown[:n, :n])
+    grown[:n, :n] += inverse
+    grown[n:, :n] = -solve_triangular(C, H, lower=True, trans="T", check_finite=False)
+    grown[:n, n:] = 0.0  # scratch, but deterministic: a resumed bank rebuilds it to the bit
+    grown[n:, n:] = _inverse_lower(C)
+    return grown
+
+
 def _extend_factor(
     factor: _Factor, K_cross: Array, K_new: Array, noise: float, y: Array
 ) -> _Factor:
@@ -178,7 +224,8 @@ def _extend_factor(
     B = K_21 L^-T and C C^T = K_22 + s I - B B^T. ``K_cross`` is K_12 (n, k), ``K_new``
     K_22 (k, k, overwritten), y (n + k,) the standardised outputs of all points.
     Raises LinAlgError when the Schur complement is not positive definite (the caller
-    factorises from scratch, where jitter may help).
+    factorises from scratch, where jitter may help). A kept inverse grows with the
+    factor (:func:`_extend_inverse`).
     """
     L = factor.chol
     n, k = L.shape[0], K_new.shape[0]
@@ -192,7 +239,8 @@ def _extend_factor(
     chol[n:, :n] = B
     chol[n:, n:] = C
     alpha, _ = dpotrs(chol, y, lower=1)
-    return _Factor(chol, alpha, factor.jitter, _lml(chol, alpha, y))
+    inverse = None if factor.inverse is None else _extend_inverse(factor.inverse, L, B, C)
+    return _Factor(chol, alpha, factor.jitter, _lml(chol, alpha, y), inverse)
 
 
 def _gram(a: Array, b: Array, scale: Array, signal: float, kernel: StationaryKernel) -> Array:
@@ -200,28 +248,68 @@ def _gram(a: Array, b: Array, scale: Array, signal: float, kernel: StationaryKer
     return signal * kernel.profile(cdist(a * scale, b * scale, "sqeuclidean"))
 
 
-def _gradient_at_factor(theta: Array, x: Array, factor: _Factor, kernel: StationaryKernel) -> Array:
-    """dL/dtheta (N_THETA,) of R&W eq. 5.9 from an existing factor (no refactorisation).
+GRADIENT_BLOCK = 1 << 18
+"""Kernel entries per block of :func:`_gradient_at_factor` (2 MB a float64 array): at
+n = 2000, 1 << 13, 14, 15, 16, 18 gave 109, 87, 69, 60, 54 ms of CPU per GP (the
+per-block numpy calls outweigh the cache misses of larger blocks; bench decision DoE,
+2026-12-21, load ~14)."""
 
-    As :func:`log_marginal_likelihood` but without the (6, n * n) squared differences:
-    sum_ab M_ab (x_ad - x_bd)^2 = 2 (sum_a x_ad^2 (M 1)_a - x_d^T M x_d) for symmetric M,
-    so the length-scale terms cost one (n, n) x (n, 6) product.
+
+def _gradient_at_factor(
+    theta: Array, x: Array, y_standard: Array, factor: _Factor, kernel: StationaryKernel
+) -> Array:
+    """dL/dtheta (N_THETA,) of R&W eq. 5.9 from an existing factor (no refactorisation)
+    of the unit-cube inputs x (n, 6) and standardised outputs y_standard (n,).
+
+    dL/dtheta_i = sum_ab W_ab D_iab / 2 with W = alpha alpha^T - K^-1 (as in
+    :func:`log_marginal_likelihood`), K^-1 the factor's kept inverse (else one
+    ``dpotri``), K = s2 F + s I the factorised matrix (s = sigma2 + jitter).
+
+    * log sigma2: D = sigma2 I, so the term is sigma2 (alpha.alpha - tr K^-1) / 2.
+    * log s2: D = s2 F = K - s I, so sum(W D) = y.alpha - s alpha.alpha - n + s tr K^-1
+      (K alpha = y, tr(K^-1 K) = n): exact, O(n), and free of the cancellation of
+      summing n^2 products of size |K^-1| ~ 1/s (that sum lost 3 of 16 digits at the
+      bench DoE, noise on its 1e-10 bound: docs/surrogate.md, "Gradient check").
+    * log l_d: D = s2 w S_d with S_d = (x_ad - x_bd)^2 c / l_d^2; W and D are
+      symmetric, so the sum runs over the upper triangle (the diagonal once, the rest
+      twice), in row blocks of :data:`GRADIENT_BLOCK` entries whose weights w are
+      computed where they are used (half the kernel evaluations of the full matrix,
+      no (n, n) temporary), with sum_ab M_ab (x_ad - x_bd)^2 = sum_a x_ad^2 (M 1)_a +
+      sum_b x_bd^2 (1^T M)_b - 2 x_d^T M x_d, M = W w, per block.
     """
     signal, noise = np.exp(theta[IDX_LOG_SIGNAL]), np.exp(theta[IDX_LOG_NOISE])
     scale = np.sqrt(kernel.distance_factor) * np.exp(-theta[:N_Z])
-    f, w = kernel.profile_and_weight(cdist(x * scale, x * scale, "sqeuclidean"))
-    k_inv = np.array(factor.chol, order="F")  # zeros above the diagonal
-    if potri(k_inv) != 0:
-        raise np.linalg.LinAlgError("dpotri: the factor is singular")
-    k_inv += np.tril(k_inv, -1).T
-    W = np.outer(factor.alpha, factor.alpha)
-    W -= k_inv
+    inverse = _inverse_lower(factor.chol) if factor.inverse is None else factor.inverse
+    upper = inverse.T  # C-ordered view: K^-1 in its upper triangle, rows contiguous
+    u, alpha, n = x * scale, factor.alpha, x.shape[0]
+    rows = max(1, GRADIENT_BLOCK // n)
+    pair_sums = np.zeros(N_Z)
+    for i0 in range(0, n, rows):
+        i1 = min(i0 + rows, n)
+        b = i1 - i0
+        W = np.outer(alpha[i0:i1], alpha[i0:])
+        block = upper[i0:i1, i0:]
+        diagonal = np.triu(block[:, :b])
+        diagonal += np.triu(diagonal, 1).T
+        W[:, :b] -= diagonal
+        W[:, b:] -= block[:, b:]
+        W[:, b:] *= 2.0  # the mirror image below the diagonal
+        W *= kernel.weight(cdist(u[i0:i1], u[i0:], "sqeuclidean"))
+        x_rows, x_cols = x[i0:i1], x[i0:]
+        pair_sums += (
+            W.sum(axis=1) @ (x_rows * x_rows)
+            + W.sum(axis=0) @ (x_cols * x_cols)
+            - 2.0 * np.einsum("ad,ad->d", x_rows, W @ x_cols)
+        )
+    diag_noise = noise + factor.jitter
+    trace_inverse = float(np.trace(inverse))
+    alpha_sq = float(alpha @ alpha)
     grad = np.empty(N_THETA)
-    M = W * w
-    pair_sums = 2.0 * (M.sum(axis=1) @ (x * x) - np.einsum("ad,ad->d", x, M @ x))
     grad[:N_Z] = 0.5 * signal * kernel.distance_factor * np.exp(-2.0 * theta[:N_Z]) * pair_sums
-    grad[IDX_LOG_SIGNAL] = 0.5 * signal * float(np.einsum("ab,ab->", W, f))
-    grad[IDX_LOG_NOISE] = 0.5 * noise * float(np.trace(W))
+    grad[IDX_LOG_SIGNAL] = 0.5 * (
+        float(y_standard @ alpha) - diag_noise * alpha_sq - n + diag_noise * trace_inverse
+    )
+    grad[IDX_LOG_NOISE] = 0.5 * noise * (alpha_sq - trace_inverse)
     return grad
 
 
@@ -625,6 +713,9 @@ class GPBank:
         self.fit_count = 0
         """Fits so far: seeds the next fit's random restarts, (seed, fit_count)."""
         self._factor_sizes: list[int] = []  # last full factorisation's n, then each growth's
+        self.keeps_inverses = False
+        """Whether every factorisation also keeps K^-1 for :meth:`projected_gradient`
+        (:meth:`keep_inverses`)."""
 
     # ----------------------------------------------------------------- fitting
 
@@ -694,17 +785,18 @@ class GPBank:
         if data.z.shape[0] < n or not np.array_equal(data.z[:n], post.z):
             return self.condition(z, y)
         new = data.x[n:]
-        try:
-            factors = tuple(
-                _extend_factor(
-                    post.factors[j],
-                    _gram(post.x, new, post.scale[j], post.signal[j], self.kernel),
-                    _gram(new, new, post.scale[j], post.signal[j], self.kernel),
-                    post.noise[j],
-                    data.y_standard[:, j],
-                )
-                for j in range(N_Y)
+
+        def grow(j: int) -> _Factor:
+            return _extend_factor(
+                post.factors[j],
+                _gram(post.x, new, post.scale[j], post.signal[j], self.kernel),
+                _gram(new, new, post.scale[j], post.signal[j], self.kernel),
+                post.noise[j],
+                data.y_standard[:, j],
             )
+
+        try:
+            factors = tuple(self._per_output(grow))
         except np.linalg.LinAlgError:
             return self._install(data, post.theta, [0] * N_Y, False)
         summaries = self._publish(data, post.theta, factors, [0] * N_Y, False)
@@ -723,6 +815,7 @@ class GPBank:
             "theta": self.theta.tolist(),
             "fit_count": self.fit_count,
             "factor_sizes": list(self._factor_sizes),
+            "keeps_inverses": self.keeps_inverses,
         }
 
     def load_state(self, state: dict[str, Any], z: Array, y: Array) -> None:
@@ -732,6 +825,7 @@ class GPBank:
         if not state:
             return
         first, *grown = (int(n) for n in state["factor_sizes"])
+        self.keeps_inverses = bool(state.get("keeps_inverses", False))
         self.condition(z[:first], y[:first], np.asarray(state["theta"], dtype=float))
         for n in grown:
             self.update(z[:n], y[:n])
@@ -754,10 +848,33 @@ class GPBank:
         return summaries
 
     def _factor_at(self, data: _TrainingSet, theta_j: Array, j: int) -> _Factor:
-        """GP j factorised at its hyperparameters theta_j (N_THETA,) on ``data``."""
+        """GP j factorised at its hyperparameters theta_j (N_THETA,) on ``data``, with its
+        inverse when the bank keeps them."""
         scale = np.sqrt(self.kernel.distance_factor) * np.exp(-theta_j[:N_Z])
         K = _gram(data.x, data.x, scale, np.exp(theta_j[IDX_LOG_SIGNAL]), self.kernel)
-        return _factor(K, np.exp(theta_j[IDX_LOG_NOISE]), data.y_standard[:, j])
+        factor = _factor(K, np.exp(theta_j[IDX_LOG_NOISE]), data.y_standard[:, j])
+        return self._with_inverse(factor)
+
+    def _with_inverse(self, factor: _Factor) -> _Factor:
+        if not self.keeps_inverses or factor.inverse is not None:
+            return factor
+        return replace(factor, inverse=_inverse_lower(factor.chol))
+
+    @_blas_policy
+    def keep_inverses(self) -> None:
+        """From now on keep each GP's K^-1 next to its factor: computed once (``dpotri``,
+        O(n^3), here for the current factors and at the end of every fit or
+        conditioning) and grown with the factor by :meth:`update` in O(n^2 k), so that
+        :meth:`projected_gradient` costs O(n^2) instead of O(n^3). For the ``gradient``
+        update policy; (n, n) more memory per GP."""
+        if self.keeps_inverses:
+            return
+        self.keeps_inverses = True
+        if self._post is not None:
+            factors = tuple(
+                self._per_output(lambda j: self._with_inverse(self._state().factors[j]))
+            )
+            self._post = replace(self._post, factors=factors)
 
     def _publish(
         self,
@@ -785,13 +902,16 @@ class GPBank:
     def projected_gradient(self) -> Array:
         """(4, N_THETA) gradient of each GP's log marginal likelihood at the current
         hyperparameters and training set [nats per log unit], from the current factors
-        (one evaluation, no optimisation), with the components that push a parameter
+        (one evaluation, no optimisation; O(n^2) with kept inverses, :meth:`keep_inverses`,
+        else one O(n^3) ``dpotri`` per GP), with the components that push a parameter
         sitting on its bound further out set to zero (the L-BFGS-B projected gradient):
         zero at a converged fit, growing as new points pull the optimum away."""
         post = self._state()
         grad = np.array(
             self._per_output(
-                lambda j: _gradient_at_factor(post.theta[j], post.x, post.factors[j], self.kernel)
+                lambda j: _gradient_at_factor(
+                    post.theta[j], post.x, post.y_standard[:, j], post.factors[j], self.kernel
+                )
             )
         )
         at_lower = post.theta <= self.bounds[:, 0] + 1e-8

@@ -30,20 +30,24 @@ from numpy.typing import NDArray
 
 Profile = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 ProfileAndWeight = Callable[[NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64]]]
+Weight = Profile
 
 
 @dataclass(frozen=True)
 class StationaryKernel:
     """A kernel profile f(s) of the scaled squared distance s = ``distance_factor`` * r2.
 
-    ``profile(s)`` returns f(s); ``profile_and_weight(s)`` returns (f(s), -2 f'(s)).
-    Both are elementwise on arrays of any shape; s >= 0 [-].
+    ``profile(s)`` returns f(s); ``profile_and_weight(s)`` returns (f(s), -2 f'(s));
+    ``weight(s)`` -2 f'(s) alone (the length-scale terms of a gradient whose signal
+    term needs no f, ``gp._gradient_at_factor``), rounded as in profile_and_weight.
+    All elementwise on arrays of any shape; s >= 0 [-].
     """
 
     name: str
     distance_factor: float
     profile: Profile
     profile_and_weight: ProfileAndWeight
+    weight: Weight
 
 
 def _matern52_profile(s: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -54,10 +58,31 @@ def _matern52_profile(s: NDArray[np.float64]) -> NDArray[np.float64]:
 def _matern52_profile_and_weight(
     s: NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    r = np.sqrt(s)
-    e = np.exp(-r)
-    one_plus_r = 1.0 + r
-    return (one_plus_r + s / 3.0) * e, one_plus_r * e / 3.0
+    """f = (1 + r + s/3) e and w = (1 + r) e / 3 with r = sqrt(s), e = exp(-r), in four
+    arrays and nine passes, each result rounded as the textbook expression rounds it.
+    The fit's inner loop: float64 exp has no SIMD path below AVX-512 in numpy and costs
+    ~10 ns an element, so the passes around it are kept in place."""
+    one_plus_r = np.sqrt(s)
+    e = np.negative(one_plus_r)
+    np.exp(e, out=e)
+    one_plus_r += 1.0
+    w = np.multiply(one_plus_r, e)
+    w /= 3.0
+    f = np.divide(s, 3.0)
+    f += one_plus_r
+    f *= e
+    return f, w
+
+
+def _matern52_weight(s: NDArray[np.float64]) -> NDArray[np.float64]:
+    """w = (1 + r) exp(-r) / 3, r = sqrt(s), as :func:`_matern52_profile_and_weight`."""
+    one_plus_r = np.sqrt(s)
+    e = np.negative(one_plus_r)
+    np.exp(e, out=e)
+    one_plus_r += 1.0
+    one_plus_r *= e
+    one_plus_r /= 3.0
+    return one_plus_r
 
 
 def _rbf_profile(s: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -71,8 +96,17 @@ def _rbf_profile_and_weight(
     return f, 2.0 * f
 
 
-MATERN52 = StationaryKernel("matern52", 5.0, _matern52_profile, _matern52_profile_and_weight)
-RBF = StationaryKernel("rbf", 0.5, _rbf_profile, _rbf_profile_and_weight)
+def _rbf_weight(s: NDArray[np.float64]) -> NDArray[np.float64]:
+    w = np.negative(s)
+    np.exp(w, out=w)
+    w *= 2.0
+    return w
+
+
+MATERN52 = StationaryKernel(
+    "matern52", 5.0, _matern52_profile, _matern52_profile_and_weight, _matern52_weight
+)
+RBF = StationaryKernel("rbf", 0.5, _rbf_profile, _rbf_profile_and_weight, _rbf_weight)
 
 KERNELS: dict[str, StationaryKernel] = {k.name: k for k in (MATERN52, RBF)}
 """Kernels by the name :class:`altraj.orchestrator.config.SurrogateConfig` uses."""

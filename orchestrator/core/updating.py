@@ -15,7 +15,8 @@ points, instead of O(n^3) per likelihood evaluation of a refit):
 * ``every_k``: re-optimise on every ``surrogate.reoptimise_every``-th update;
 * ``gradient``: re-optimise when the log marginal likelihood gradient at the current
   hyperparameters, one evaluation on the grown factors
-  (:meth:`GPBank.projected_gradient`), says they moved: max |dL/dtheta| / n >
+  (:meth:`GPBank.projected_gradient`, O(n^2): the bank keeps K^-1 and grows it with
+  the factor, :meth:`GPBank.keep_inverses`), says they moved: max |dL/dtheta| / n >
   ``surrogate.gradient_tolerance`` [nats per point and log unit], components pushing
   a parameter beyond its bound ignored; and at the latest on every
   ``reoptimise_every``-th update. Why per point: at the previous optimum the gradient
@@ -90,7 +91,8 @@ class UpdateState:
     """What an incremental policy looks at after the bank was conditioned on the new rows.
 
     ``updates_since_reoptimisation`` counts updates since the last re-optimisation,
-    this one included; ``gradient()`` evaluates on demand (O(n^3) once) the (4, N_THETA)
+    this one included; ``gradient()`` evaluates on demand (O(n^3) once, O(n^2) with
+    kept inverses) the (4, N_THETA)
     projected likelihood gradient at the current hyperparameters.
     """
 
@@ -157,6 +159,12 @@ class EveryK(IncrementalPolicy):
 class GradientCheck(IncrementalPolicy):
     """Re-optimise when max |projected dL/dtheta| / n > ``gradient_tolerance``, or after
     ``reoptimise_every`` updates (module docstring)."""
+
+    def update(
+        self, bank: GPBank, z: NDArray[np.float64], y: NDArray[np.float64]
+    ) -> tuple[FitSummary, ...]:
+        bank.keep_inverses()  # the check then costs O(n^2), not a dpotri per GP
+        return super().update(bank, z, y)
 
     def should_reoptimise(self, state: UpdateState) -> bool:
         if state.updates_since_reoptimisation >= self.config.reoptimise_every:

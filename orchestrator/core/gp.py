@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import copy
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from functools import cache, lru_cache, wraps
@@ -716,6 +716,7 @@ class GPBank:
         self.keeps_inverses = False
         """Whether every factorisation also keeps K^-1 for :meth:`projected_gradient`
         (:meth:`keep_inverses`)."""
+        self._fit_order: list[int] = list(range(N_Y))  # the outputs' start order in a fit
 
     # ----------------------------------------------------------------- fitting
 
@@ -751,10 +752,14 @@ class GPBank:
             theta_j, count = _maximise_lml(sq_diff, y_j, self.kernel, self.bounds, starts, options)
             return theta_j, count, self._factor_at(data, theta_j, j)
 
-        results = self._per_output(fit_output)
+        results = self._per_output(fit_output, self._fit_order)
+        counts = [count for _, count, _ in results]
+        # longest first (the last fit's counts predict the next's): with 2 threads and
+        # counts 11, 5, 6, 7 the wall time is that of 16 evaluations instead of 18
+        self._fit_order = sorted(range(N_Y), key=lambda j: -counts[j])
         theta = np.array([theta_j for theta_j, _, _ in results])
         factors = tuple(factor for _, _, factor in results)
-        return self._install(data, theta, [count for _, count, _ in results], warm, factors)
+        return self._install(data, theta, counts, warm, factors)
 
     @_blas_policy
     def condition(self, z: Array, y: Array, theta: Array | None = None) -> tuple[FitSummary, ...]:
@@ -890,12 +895,14 @@ class GPBank:
             for j, name in enumerate(Y_NAMES)
         )
 
-    def _per_output(self, work: Callable[[int], _T]) -> list[_T]:
-        """``work(j)`` for the four outputs j, in :attr:`threads` threads when more than
-        one (LAPACK runs without the GIL, so the outputs overlap on the CPUs)."""
+    def _per_output(self, work: Callable[[int], _T], order: Sequence[int] = range(N_Y)) -> list[_T]:
+        """``work(j)`` for the four outputs j (results in output order), in
+        :attr:`threads` threads when more than one (LAPACK runs without the GIL, so the
+        outputs overlap on the CPUs), started in ``order``."""
         if self.threads > 1:
             with ThreadPoolExecutor(self.threads) as pool:
-                return list(pool.map(work, range(N_Y)))
+                futures = {j: pool.submit(work, j) for j in order}
+                return [futures[j].result() for j in range(N_Y)]
         return [work(j) for j in range(N_Y)]
 
     @_blas_policy

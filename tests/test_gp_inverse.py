@@ -93,8 +93,9 @@ def test_the_gradient_from_the_kept_inverse_is_the_likelihood_gradient(kernel: s
 
 def test_the_gradient_with_and_without_kept_inverses_agrees_to_rounding_when_stiff() -> None:
     """Nearly singular K: the gradient from the grown inverse and from a fresh dpotri of
-    the same factor differ by rounding only (1e-6 of the largest component), and the
-    signal term, exact from y.alpha, alpha.alpha and tr K^-1, is the same in both."""
+    the same factor differ by rounding only (1e-6 of the largest component), the
+    signal term, exact from y.alpha, alpha.alpha and tr K^-1, is the same in both, and
+    both are :func:`log_marginal_likelihood`'s gradient to rounding."""
     z, y = along_a_path(200, seed=2)
     kept, fresh = GPBank(DOMAIN, seed=0), GPBank(DOMAIN, seed=0)
     kept.keep_inverses()
@@ -104,9 +105,18 @@ def test_the_gradient_with_and_without_kept_inverses_agrees_to_rounding_when_sti
         bank.update(z, y)
     assert not any(f.inverse is not None for f in fresh._state().factors)
     a, b = kept.projected_gradient(), fresh.projected_gradient()
+    sq_diff = squared_differences(DOMAIN.to_unit(z))
+    y_standard = (y - y.mean(axis=0)) / y.std(axis=0)
     for j in range(N_Y):
         assert np.abs(a[j] - b[j]).max() <= 1e-6 * np.abs(b[j]).max()
         np.testing.assert_allclose(a[j, IDX_LOG_SIGNAL], b[j, IDX_LOG_SIGNAL], rtol=1e-9)
+        # the fit's own path (the old check's sums): the same to rounding, 1e-5 of the
+        # largest component (noise components on their floor are projected away)
+        _, summed = log_marginal_likelihood(
+            stiff_theta()[j], sq_diff, y_standard[:, j], KERNELS["matern52"]
+        )
+        free = a[j] != 0.0
+        assert np.abs(a[j] - summed)[free].max() <= 1e-5 * np.abs(summed).max()
 
 
 def test_the_signal_term_equals_the_sum_of_its_n_squared_products() -> None:

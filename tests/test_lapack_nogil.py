@@ -11,7 +11,7 @@ import pytest
 from scipy.linalg.lapack import dpotrf, dpotri, dpotrs
 from threadpoolctl import threadpool_limits
 
-from altraj.orchestrator.core.lapack import potrf, potri, potrs
+from altraj.orchestrator.core.lapack import potrf, potri, potrs, syrk_lower
 
 
 def spd(n: int, seed: int = 0) -> np.ndarray:
@@ -79,3 +79,19 @@ def test_another_thread_runs_python_while_lapack_inverts() -> None:
     assert potrf(L) == 0
     with threadpool_limits(1, "blas"):
         assert woke_during(lambda: potri(L))
+
+
+def test_the_rank_k_update_adds_a_a_transpose_to_the_lower_triangle_only() -> None:
+    """syrk_lower against numpy's c + a a^T (scipy's f2py dsyrk holds the GIL)."""
+    rng = np.random.default_rng(3)
+    c = np.asfortranarray(rng.standard_normal((7, 7)))
+    a = np.asfortranarray(rng.standard_normal((7, 3)))
+    expected = c + a @ a.T
+    before = c.copy()
+    syrk_lower(c, a)
+    np.testing.assert_allclose(np.tril(c), np.tril(expected), rtol=1e-13, atol=1e-13)
+    np.testing.assert_array_equal(np.triu(c, 1), np.triu(before, 1))
+    with pytest.raises(ValueError, match="Fortran-ordered"):
+        syrk_lower(c, np.ascontiguousarray(a))
+    with pytest.raises(ValueError, match="Fortran-ordered"):
+        syrk_lower(c, np.asfortranarray(a[:5]))

@@ -63,7 +63,7 @@ from threadpoolctl import ThreadpoolController
 from altraj.common.domain import IDX_CM, N_Y, N_Z, Y_NAMES, Z_NAMES, Domain
 from altraj.orchestrator.config import SurrogateConfig
 from altraj.orchestrator.core.kernels import KERNELS, StationaryKernel
-from altraj.orchestrator.core.lapack import potrf, potri, potrs
+from altraj.orchestrator.core.lapack import potrf, potri, potrs, syrk_lower
 
 Array = NDArray[np.float64]
 
@@ -192,24 +192,27 @@ def _extend_inverse(inverse: Array, chol: Array, B: Array, C: Array) -> Array:
     [[L^-1, 0], [-H, C^-1]] with H = C^-1 B L^-1 (k, n), so (block multiplication, as in
     Golub & Van Loan Sec. 4.2.9 for the factor itself)
 
-        K'^-1 = [[K^-1 + H^T H, -H^T C^-1], [-C^-T H, C^-T C^-1]].
+        K'^-1 = [[K^-1 + H^T H, -H^T C^-1], [-C^-T H, C^-T C^-1]]
+              = [[K^-1, 0], [0, 0]] + V V^T,   V = [[H^T], [-C^-T]]  (n + k, k),
 
-    H comes from triangular solves with the factors, not from the old inverse, so the
-    new rows carry no accumulated error; the old block gains the exact rank-k term.
-    ``inverse``, ``chol`` (n, n): the old inverse (lower triangle) and factor; B (k, n),
-    C (k, k) the new rows of the factor. Returns a new (n + k, n + k) Fortran-ordered
-    array, lower triangle meaningful (tests/test_gp_inverse.py: within rounding of a
-    fresh ``dpotri`` of the grown factor).
+    one rank-k update (``dsyrk``, lower triangle, GIL released) of the padded old
+    inverse. H comes from triangular solves with the factors, not with the old
+    inverse, so the new rows carry no accumulated error. ``inverse``, ``chol`` (n, n):
+    the old inverse (lower triangle) and factor; B (k, n), C (k, k) the new rows of the
+    factor. Returns a new (n + k, n + k) Fortran-ordered array, lower triangle
+    meaningful, the rest deterministic (tests/test_gp_inverse.py: within rounding of
+    a fresh ``dpotri`` of the grown factor).
     """
     n, k = chol.shape[0], C.shape[0]
     BLinv = solve_triangular(chol, B.T, lower=True, trans="T", check_finite=False).T
-    H = solve_triangular(C, BLinv, lower=True, check_finite=False)
+    V = np.empty((n + k, k), order="F")
+    V[:n] = solve_triangular(C, BLinv, lower=True, check_finite=False).T
+    V[n:] = -solve_triangular(C, np.eye(k), lower=True, check_finite=False).T
     grown = np.empty((n + k, n + k), order="F")
-    np.matmul(H.T, H, out=grown[:n, :n])
-    grown[:n, :n] += inverse
-    grown[n:, :n] = -solve_triangular(C, H, lower=True, trans="T", check_finite=False)
-    grown[:n, n:] = 0.0  # scratch, but deterministic: a resumed bank rebuilds it to the bit
-    grown[n:, n:] = _inverse_lower(C)
+    grown[:n, :n] = inverse
+    grown[n:] = 0.0
+    grown[:n, n:] = 0.0
+    syrk_lower(grown, V)
     return grown
 
 

@@ -1,4 +1,5 @@
-"""LAPACK's Cholesky routines called without holding the GIL, so GPs can fit in threads.
+"""LAPACK's Cholesky routines (and BLAS's ``dsyrk``) called without holding the GIL, so
+GPs can fit in threads.
 
 ``scipy.linalg.lapack``'s wrappers (f2py) keep the GIL while LAPACK runs: a thread
 sleeping 10 ms while another factorises or inverts a 2000 x 2000 matrix in place
@@ -24,7 +25,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import cython_lapack
+from scipy.linalg import cython_blas, cython_lapack
 
 Array = NDArray[np.float64]
 
@@ -37,7 +38,21 @@ _SIGNATURES: dict[str, tuple[Any, ...]] = {
     "dpotri": (_CHAR_P, _INT_P, _DOUBLE_P, _INT_P, _INT_P),
     # uplo, n, nrhs, a, lda, b, ldb, info
     "dpotrs": (_CHAR_P, _INT_P, _INT_P, _DOUBLE_P, _INT_P, _DOUBLE_P, _INT_P, _INT_P),
+    # uplo, trans, n, k, alpha, a, lda, beta, c, ldc (BLAS)
+    "dsyrk": (
+        _CHAR_P,
+        _CHAR_P,
+        _INT_P,
+        _INT_P,
+        _DOUBLE_P,
+        _DOUBLE_P,
+        _INT_P,
+        _DOUBLE_P,
+        _DOUBLE_P,
+        _INT_P,
+    ),
 }
+_BLAS = {"dsyrk"}
 
 
 @cache
@@ -48,7 +63,7 @@ def _routine(name: str) -> Any:
     api.PyCapsule_GetName.argtypes = [ctypes.py_object]
     api.PyCapsule_GetPointer.restype = ctypes.c_void_p
     api.PyCapsule_GetPointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
-    capsule = cython_lapack.__pyx_capi__[name]
+    capsule = (cython_blas if name in _BLAS else cython_lapack).__pyx_capi__[name]
     address = api.PyCapsule_GetPointer(capsule, api.PyCapsule_GetName(capsule))
     return ctypes.CFUNCTYPE(None, *_SIGNATURES[name])(address)
 
@@ -103,3 +118,25 @@ def potrs(chol: Array, b: Array) -> Array:
     if info.value != 0:
         raise ValueError(f"dpotrs: illegal argument {-info.value}")
     return x
+
+
+def syrk_lower(c: Array, a: Array) -> None:
+    """c += a a^T in the lower triangle of c (m, m), in place (BLAS ``dsyrk``, the strict
+    upper triangle untouched); a (m, k) Fortran-ordered."""
+    m = _square_fortran(c)
+    if a.dtype != np.float64 or a.ndim != 2 or a.shape[0] != m or not a.flags.f_contiguous:
+        raise ValueError(f"need a Fortran-ordered float64 ({m}, k) matrix, got {a.shape}")
+    size, k = ctypes.c_int(m), ctypes.c_int(a.shape[1])
+    one = ctypes.c_double(1.0)
+    _routine("dsyrk")(
+        b"L",
+        b"N",
+        ctypes.byref(size),
+        ctypes.byref(k),
+        ctypes.addressof(one),
+        a.ctypes.data,
+        ctypes.byref(size),
+        ctypes.addressof(one),
+        c.ctypes.data,
+        ctypes.byref(size),
+    )

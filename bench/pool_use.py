@@ -86,14 +86,23 @@ def idle_breakdown(
     samples: list[Sample], workers: int, start: float, end: float, first_decision: float
 ) -> dict[str, float]:
     """Idle worker-seconds per phase (module docstring) and ``busy`` worker-seconds over
-    [start, end] [s]: each sample holds until the next one (the last until ``end``);
-    idle = workers - running, never below 0."""
+    [start, end] [s]: each sample holds until the next one (the last until ``end``), the
+    one in force at ``start`` from ``start`` on (the first one if none was taken before:
+    a sampler thread delayed by load starts late, and that span still counts); idle =
+    workers - running, never below 0. With any sample, the four sum to workers x (end -
+    start)."""
     out = {phase: 0.0 for phase in (*PHASES, "busy")}
-    inside = [s for s in samples if start <= s.t < end]
-    for here, after in zip(inside, [*inside[1:], None], strict=True):
-        dt = (end if after is None else after.t) - here.t
+    ordered = sorted(samples, key=lambda s: s.t)
+    in_force = [i for i, s in enumerate(ordered) if s.t <= start]
+    first = in_force[-1] if in_force else 0
+    kept = ordered[first:]
+    for i, here in enumerate(kept):
+        lo = start if i == 0 else here.t
+        hi = min(kept[i + 1].t if i + 1 < len(kept) else end, end)
+        if hi <= lo:
+            continue
         idle = max(workers - here.running, 0)
-        phase = "doe" if here.t < first_decision else "waiting" if here.waiting else "deciding"
-        out[phase] += idle * dt
-        out["busy"] += min(here.running, workers) * dt
+        phase = "doe" if lo < first_decision else "waiting" if here.waiting else "deciding"
+        out[phase] += idle * (hi - lo)
+        out["busy"] += min(here.running, workers) * (hi - lo)
     return out

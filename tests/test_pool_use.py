@@ -30,6 +30,15 @@ def test_more_running_than_workers_counts_nobody_idle() -> None:
     assert out == {"doe": 0.0, "deciding": 0.0, "waiting": 0.0, "busy": 4.0}
 
 
+def test_the_span_before_the_first_sample_counts_from_the_start() -> None:
+    # a sampler that started 0.5 s late (load) and one that started before the run
+    late = idle_breakdown([Sample(0.5, 1, False)], 2, start=0.0, end=2.0, first_decision=0.0)
+    assert late == pytest.approx({"doe": 0.0, "deciding": 2.0, "waiting": 0.0, "busy": 2.0})
+    early = [Sample(-1.0, 2, True), Sample(1.0, 0, False)]
+    out = idle_breakdown(early, 2, start=0.0, end=2.0, first_decision=0.0)
+    assert out == pytest.approx({"doe": 0.0, "deciding": 2.0, "waiting": 0.0, "busy": 2.0})
+
+
 class _SlowEvaluator:
     slots = 3
 

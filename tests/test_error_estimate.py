@@ -118,5 +118,8 @@ def test_error_quantile_equals_the_double_precision_monte_carlo(case):
         error = np.mean(np.abs(dq) / np.abs(estimate.values[:, q]), axis=1)
         expected.append(100.0 * np.quantile(error, 0.9))
     assert np.allclose(estimate.mean_error_pct(0.9, draws=500, seed=3), expected, rtol=1e-5)
-    again = estimate_error(lin, 2e-6 * C + 1e-18 * np.eye(n)).mean_error_pct(0.9, 500, 3)
+    # twice the covariance exactly (a power of two scales without rounding), so the
+    # same draws scale by sqrt(2): 2e-6 C + 1e-18 I would move the near-zero
+    # eigenvalues by rounding, which depends on the BLAS thread count
+    again = estimate_error(lin, 2.0 * (1e-6 * C + 1e-18 * np.eye(n))).mean_error_pct(0.9, 500, 3)
     assert np.allclose(again, np.sqrt(2.0) * np.array(expected), rtol=1e-4)  # same draws

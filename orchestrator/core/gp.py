@@ -803,8 +803,10 @@ class GPBank:
                 data.y_standard[:, j],
             )
 
+        # serially: the same four growths in 2 threads took 0.9-1.7 s at n = 2000 against
+        # 0.15 s serial (bench decision's copies, load 18, 2026-12-21; cause not found)
         try:
-            factors = tuple(self._per_output(grow))
+            factors = tuple(grow(j) for j in range(N_Y))
         except np.linalg.LinAlgError:
             return self._install(data, post.theta, [0] * N_Y, False)
         summaries = self._publish(data, post.theta, factors, [0] * N_Y, False)

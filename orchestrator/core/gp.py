@@ -36,10 +36,10 @@ Between hyperparameter re-optimisations (the update policies of
 points at fixed hyperparameters by growing each factor (O(n^2 k) for k points) and
 :meth:`GPBank.projected_gradient` gives the likelihood gradient at the current
 hyperparameters from the existing factors (O(n^2) when the bank keeps K^-1 and grows it
-with the factor, :meth:`GPBank.keep_inverses`, as the ``gradient`` policy asks); :meth:`GPBank.state_dict` is what a
-resumed study needs to rebuild the bank exactly. Every batch method runs with BLAS
-held to :data:`BLAS_THREADS`; :meth:`GPBank.fit` fits the four GPs in threads
-(``surrogate.fit_threads``, LAPACK without the GIL from
+with the factor, :meth:`GPBank.keep_inverses`, as the ``gradient`` policy asks);
+:meth:`GPBank.state_dict` is what a resumed study needs to rebuild the bank exactly.
+Every batch method runs with BLAS held to :data:`BLAS_THREADS`; :meth:`GPBank.fit` fits
+the four GPs in threads (``surrogate.fit_threads``, LAPACK without the GIL from
 :mod:`altraj.orchestrator.core.lapack`) and ends each optimiser run by
 :class:`StallRule` (docs/surrogate.md, "Re-optimisation").
 """

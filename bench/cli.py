@@ -22,6 +22,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     ),
     "load": ("altraj.bench.load", "64 workers x 10,000 short jobs on loopback"),
     "startup": ("altraj.bench.startup", "time from launching altraj study to its first iteration"),
+    "store": ("altraj.bench.store", "store cost per iteration vs the iteration count"),
 }
 
 

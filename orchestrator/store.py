@@ -42,9 +42,18 @@ from numpy.typing import NDArray
 
 from altraj.common.domain import N_Y, N_Z
 from altraj.common.errors import UserError
+from altraj.orchestrator.iteration_files import (
+    IterationFiles,
+    committed_after,
+    compaction_due,
+    fsync_dir,
+    iterations_dir,
+    linked_files,
+)
 from altraj.orchestrator.journal import Journal, JournalError, read_journal
 
 STORE_FORMAT = "altraj-study-1"
+RECORD_EXTRA = "record_extra"  # an iteration file's attribute: StudyRecord.extra (JSON) then
 _STR = h5py.string_dtype()
 
 
@@ -258,8 +267,12 @@ def _read_doe(group: h5py.Group) -> list[DoeRow]:
     ]
 
 
-def write_snapshot(path: str | Path, record: StudyRecord) -> None:
-    """Write the whole study to ``path`` atomically (temporary file, fsync, rename).
+def write_snapshot(
+    path: str | Path, record: StudyRecord, files: IterationFiles | None = None
+) -> None:
+    """Write the study to ``path`` atomically (temporary file, fsync, rename): whole, or,
+    with ``files``, the iterations as links to their write-once files (those not yet in
+    one are committed first; :mod:`altraj.orchestrator.iteration_files`).
 
     A failure (disk full, quota, permissions) removes the temporary file, leaves the
     previous snapshot as it was and raises :class:`StoreError` in one line (the journal
@@ -267,7 +280,11 @@ def write_snapshot(path: str | Path, record: StudyRecord) -> None:
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     try:
-        _write_snapshot_file(tmp, record)
+        links = {}
+        if files is not None:
+            pairs = [(it.index, it) for it in record.iterations]
+            links = files.links(pairs, json.dumps(record.extra))
+        _write_snapshot_file(tmp, record, links, 0 if files is None else files.seq)
         os.replace(tmp, path)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
@@ -275,16 +292,53 @@ def write_snapshot(path: str | Path, record: StudyRecord) -> None:
             f"cannot write the snapshot {path}: {exc.strerror or exc}; the previous "
             "snapshot and the journal are intact (--resume recovers every result)"
         ) from None
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
+    fsync_dir(path.parent)
 
 
-def _write_snapshot_file(tmp: Path, record: StudyRecord) -> None:
-    """The snapshot's content into ``tmp``, fsync'd. HDF5 writes into memory first and
-    the bytes go to disk with plain writes: a full disk is then an ``OSError`` here,
+def write_iteration(group: h5py.Group, it: IterationRecord) -> None:
+    """One iteration into an HDF5 group (inline in a snapshot, or an iteration file's root)."""
+    write_trajectory(group, it.trajectory)
+    group.create_dataset("selected_z", data=np.asarray(it.selected_z).reshape(-1, N_Z))
+    group.create_dataset("selected_job_ids", data=it.selected_job_ids, dtype=_STR)
+    group.attrs.update(
+        {
+            "index": it.index,
+            "n_calls": it.n_calls,
+            "change": it.change,
+            "max_std": np.asarray(it.max_std, dtype=float),
+            "fit_s": it.fit_s,
+            "trajectory_s": it.trajectory_s,
+        }
+    )
+
+
+def _write_iteration_file(f: h5py.File, it: IterationRecord, extra_json: str) -> None:
+    """An iteration file's root: the iteration and the record's resume state then."""
+    write_iteration(f, it)
+    f.attrs[RECORD_EXTRA] = extra_json
+
+
+def _read_iteration(g: h5py.Group) -> IterationRecord:
+    trajectory = read_trajectory(g)
+    trajectory.attrs.pop(RECORD_EXTRA, None)
+    return IterationRecord(
+        index=int(g.attrs["index"]),
+        trajectory=trajectory,
+        selected_z=g["selected_z"][()],
+        selected_job_ids=[_plain(s) for s in g["selected_job_ids"][()]],
+        n_calls=int(g.attrs["n_calls"]),
+        change=float(g.attrs["change"]),
+        max_std=np.asarray(g.attrs["max_std"]),
+        fit_s=float(g.attrs["fit_s"]),
+        trajectory_s=float(g.attrs["trajectory_s"]),
+    )
+
+
+def _write_snapshot_file(tmp: Path, record: StudyRecord, links: dict[int, str], seq: int) -> None:
+    """The snapshot's content into ``tmp``, fsync'd; the iterations in ``links`` (index ->
+    file, :mod:`altraj.orchestrator.iteration_files`) as external links, the others
+    inline; ``seq``, the last iteration file it includes. HDF5 writes into memory first
+    and the bytes go to disk with plain writes: a full disk is then an ``OSError`` here,
     not a failure inside the HDF5 library (which crashes the process on close)."""
     buffer = io.BytesIO()
     with h5py.File(buffer, "w") as f:
@@ -298,25 +352,17 @@ def _write_snapshot_file(tmp: Path, record: StudyRecord) -> None:
                 "written": time.time(),
                 "extra": json.dumps(record.extra),
                 "provenance": json.dumps(record.provenance),
+                "iterations_seq": seq,
             }
         )
         _write_doe(f.create_group("doe"), record.doe)
         iterations = f.create_group("iterations")
         for it in record.iterations:
-            g = iterations.create_group(f"{it.index:04d}")
-            write_trajectory(g, it.trajectory)
-            g.create_dataset("selected_z", data=np.asarray(it.selected_z).reshape(-1, N_Z))
-            g.create_dataset("selected_job_ids", data=it.selected_job_ids, dtype=_STR)
-            g.attrs.update(
-                {
-                    "index": it.index,
-                    "n_calls": it.n_calls,
-                    "change": it.change,
-                    "max_std": np.asarray(it.max_std, dtype=float),
-                    "fit_s": it.fit_s,
-                    "trajectory_s": it.trajectory_s,
-                }
-            )
+            name = f"{it.index:04d}"
+            if it.index in links:
+                iterations[name] = h5py.ExternalLink(links[it.index], "/")
+            else:
+                write_iteration(iterations.create_group(name), it)
         if record.stop_reason:
             stop = f.create_group("stop")
             stop.attrs.update({"reason": record.stop_reason, "message": record.stop_message})
@@ -328,9 +374,24 @@ def _write_snapshot_file(tmp: Path, record: StudyRecord) -> None:
         os.fsync(fh.fileno())
 
 
+@dataclass
+class _OnDisk:
+    """A store as read: its record (snapshot and committed iteration files, no journal),
+    the snapshot's last iteration file, and the file (name in ``<store>.iterations``)
+    holding each iteration."""
+
+    record: StudyRecord
+    seq: int
+    files: dict[int, str]
+
+
 def read_snapshot(path: str | Path) -> StudyRecord:
-    """Read a snapshot written by :func:`write_snapshot` (without its journal)."""
-    path = Path(path)
+    """The store without its journal: the snapshot written by :func:`write_snapshot` and
+    the iterations committed after it (:mod:`altraj.orchestrator.iteration_files`)."""
+    return _read_store(Path(path)).record
+
+
+def _read_store(path: Path) -> _OnDisk:
     try:
         f = h5py.File(path, "r")
     except (OSError, FileNotFoundError) as exc:
@@ -349,27 +410,38 @@ def read_snapshot(path: str | Path) -> StudyRecord:
             extra=json.loads(_plain(f.attrs.get("extra", "{}"))),
             provenance=json.loads(_plain(f.attrs.get("provenance", "{}"))),
         )
+        seq = int(f.attrs.get("iterations_seq", 0))  # 0: written before iteration files
+        links = linked_files(f)
         for name in sorted(f["iterations"]):
-            g = f["iterations"][name]
-            record.iterations.append(
-                IterationRecord(
-                    index=int(g.attrs["index"]),
-                    trajectory=read_trajectory(g),
-                    selected_z=g["selected_z"][()],
-                    selected_job_ids=[_plain(s) for s in g["selected_job_ids"][()]],
-                    n_calls=int(g.attrs["n_calls"]),
-                    change=float(g.attrs["change"]),
-                    max_std=np.asarray(g.attrs["max_std"]),
-                    fit_s=float(g.attrs["fit_s"]),
-                    trajectory_s=float(g.attrs["trajectory_s"]),
-                )
-            )
+            if int(name) in links:  # in its file: <store>.iterations/<file> (renamed stores)
+                record.iterations.append(_read_iteration_file(path, links[int(name)])[0])
+            else:  # inline (a store written before iteration files existed)
+                record.iterations.append(_read_iteration(f["iterations"][name]))
         if "stop" in f:
             record.stop_reason = _plain(f["stop"].attrs["reason"])
             record.stop_message = _plain(f["stop"].attrs["message"])
         if "reference" in f:
             record.reference = read_trajectory(f["reference"])
-    return record
+    files = {index: Path(target).name for index, target in links.items()}
+    for _, index, file in committed_after(path, seq):
+        it, extra = _read_iteration_file(path, file.name)
+        record.iterations = [i for i in record.iterations if i.index < index] + [it]
+        record.extra = json.loads(extra)
+        files[index] = file.name
+    return _OnDisk(record, seq, files)
+
+
+def _read_iteration_file(store: Path, target: str) -> tuple[IterationRecord, str]:
+    """The iteration in ``<store>.iterations/<name of target>`` and its ``record_extra``."""
+    file = iterations_dir(store) / Path(target).name
+    try:
+        with h5py.File(file, "r") as g:
+            return _read_iteration(g), _plain(g.attrs.get(RECORD_EXTRA, "{}"))
+    except (KeyError, OSError):
+        raise StoreError(
+            f"{store}: {file} cannot be read; a store is its file, its journal and the "
+            f"directory {iterations_dir(store).name}/ (copy, move or rename them together)"
+        ) from None
 
 
 def journal_path(path: str | Path) -> Path:
@@ -380,7 +452,12 @@ def journal_path(path: str | Path) -> Path:
 def load_study(path: str | Path) -> StudyRecord:
     """The snapshot merged with its journal: every finished job exactly once, and the
     jobs submitted but not finished (to be re-submitted on resume)."""
-    record = read_snapshot(path)
+    return _load(Path(path)).record
+
+
+def _load(path: Path) -> _OnDisk:
+    stored = _read_store(path)
+    record = stored.record
     done = record.finished_ids
     submitted: dict[str, tuple[NDArray[np.float64], int]] = {}
     leases: dict[str, dict[str, str]] = {}
@@ -411,7 +488,7 @@ def load_study(path: str | Path) -> StudyRecord:
             ) from None
     record.pending = {k: v for k, v in submitted.items() if k not in done}
     record.leases = {k: v for k, v in leases.items() if k in record.pending}
-    return record
+    return stored
 
 
 def lock_path(path: str | Path) -> Path:
@@ -489,6 +566,8 @@ class StudyStore:
         self.os_lock = os_lock  # held until close(): no second process on this store
         self.journal = Journal(journal_path(self.path))
         self.lock = threading.RLock()  # also taken by readers on other threads
+        self.files = IterationFiles(self.path, _write_iteration_file)  # one per iteration
+        self._compacted = (len(record.iterations), 0.0, time.monotonic())  # (its, s, when)
 
     @classmethod
     def create(cls, path: str | Path, record: StudyRecord) -> StudyStore:
@@ -500,6 +579,7 @@ class StudyStore:
         try:
             journal_path(path).unlink(missing_ok=True)
             store = cls(path, record, os_lock)
+            store.files.reset()
             store.flush()
         except (OSError, StoreError) as exc:
             journal_path(path).unlink(missing_ok=True)
@@ -513,10 +593,16 @@ class StudyStore:
         """The store at ``path`` (locked), its journal merged."""
         os_lock = StoreLock(path).acquire()
         try:
-            return cls(path, load_study(path), os_lock)
+            stored = _load(Path(path))
+            store = cls(path, stored.record, os_lock)
+            store.files.reopen(stored.seq)
         except BaseException:
             os_lock.release()
             raise
+        for it in store.record.iterations:
+            if it.index in stored.files:
+                store.files.adopt(it.index, it, stored.files[it.index])
+        return store
 
     def leased_many(self, leases: Sequence[tuple[str, str, str]]) -> None:
         """Journal leases (job id, lease token, worker id) with one fsync (group commit),
@@ -572,8 +658,38 @@ class StudyStore:
             return new
 
     def flush(self) -> None:
+        """Rewrite the snapshot (everything recorded so far; iterations as links to their
+        files): at the start and the end of a run, and as a compaction."""
         with self.lock:
-            write_snapshot(self.path, self.record)
+            start = time.monotonic()
+            write_snapshot(self.path, self.record, self.files)
+            now = time.monotonic()
+            self._compacted = (len(self.record.iterations), now - start, now)
+
+    def commit_iterations(self) -> None:
+        """Durably record the iterations appended since the last call, each in a file of
+        its own with the record's resume state (a cost that does not grow with the
+        study), and rewrite the snapshot when a compaction is due (docs/store.md)."""
+        with self.lock:
+            fresh = []
+            for it in reversed(self.record.iterations):
+                if self.files.committed(it.index, it):
+                    break
+                fresh.append(it)
+            extra = json.dumps(self.record.extra)
+            try:
+                for it in reversed(fresh):
+                    self.files.commit(it, it.index, extra)
+            except OSError as exc:
+                raise StoreError(
+                    f"cannot write the snapshot of an iteration in {self.files.dir}: "
+                    f"{exc.strerror or exc}; the previous snapshot and the journal are intact "
+                    "(--resume recovers every result)"
+                ) from None
+            at_last, last_s, when = self._compacted
+            since = len(self.record.iterations) - at_last
+            if compaction_due(since, at_last, time.monotonic() - when, last_s):
+                self.flush()
 
     def close(self) -> None:
         with self.lock:

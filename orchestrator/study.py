@@ -893,6 +893,8 @@ class Study:
             return self.summary()
         self.record.config_json = self.config.model_dump_json()
         self.record.provenance = provenance.updated(self.record.provenance, self.record.config_json)
+        if self.store is not None and self.record.iterations:  # (else the DoE's flush does)
+            self.store.flush()  # this run's config and provenance, a redone iteration dropped
         try:
             if self.strategy.offline:
                 decision = self._run_offline()
@@ -983,8 +985,8 @@ class Study:
     def _dispatch_infill(self, it: IterationRecord, points: NDArray[np.float64]) -> None:
         """Journal the iteration's infill points (after the re-evaluations of suspect
         results, within the budget), send them, then record the iteration. Sending
-        before the iteration's snapshot (a rewrite of the whole store, growing with the
-        iterations) lets the workers start while it is written; the points are
+        before the iteration is committed to the store lets the workers start while it
+        is written; the points are
         journaled before they are sent, and a kill between the two is what
         :meth:`_register` already resumes from."""
         repeats, self._reevaluate = self._reevaluate, []
@@ -1023,7 +1025,7 @@ class Study:
         self.record.iterations.append(it)
         self._emit("iteration", **self._progress_line(it))
         if self.store is not None:
-            self.store.flush()
+            self.store.commit_iterations()  # this iteration alone (docs/store.md)
 
     def summary(self) -> StudySummary:
         history = error_history(self.record.iterations) if self.metric is not None else None

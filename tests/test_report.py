@@ -15,6 +15,7 @@ from altraj.orchestrator.cli import main
 from altraj.orchestrator.config import load_config, parse_config
 from altraj.orchestrator.core.dynamics import R_EARTH_M
 from altraj.orchestrator.evaluator import LocalEvaluator
+from altraj.orchestrator.iteration_files import iterations_dir
 from altraj.orchestrator.plots import plot_reference, plot_study, pyplot
 from altraj.orchestrator.reference import cached_reference
 from altraj.orchestrator.report import default_out_dir, figure_builders
@@ -182,9 +183,12 @@ def test_trajectory_figure_draws_reference_and_chosen_iterations(data: ReportDat
 
 def test_trajectory_figure_draws_stored_bands(study_path: Path, tmp_path: Path) -> None:
     banded = tmp_path / "banded.h5"
-    shutil.copy(study_path, banded)
-    with h5py.File(banded, "a") as f:
-        for group in f["iterations"].values():
+    shutil.copy(study_path, banded)  # a store (renamed) is its file and its iteration files
+    shutil.copytree(iterations_dir(study_path), iterations_dir(banded))
+    files = sorted(iterations_dir(banded).iterdir())
+    assert files
+    for file in files:  # each iteration file's root is the iteration's group
+        with h5py.File(file, "a") as group:
             hm = group["z"][:, :2]  # a band on altitude and Mach only: k = 2
             group.create_dataset("band_lo", data=hm * 0.99)
             group.create_dataset("band_hi", data=hm * 1.01)

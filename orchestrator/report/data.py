@@ -10,7 +10,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 from numpy.typing import NDArray
 
@@ -91,7 +90,7 @@ def load_report_data(
         reference=ref,
         reference_source=source,
         errors=iteration_errors(record, ref, recompute=given is not None),
-        bands=read_bands(path),
+        bands=bands_of(record),
         robustness=load_robustness(robustness) if robustness is not None else None,
         floor=metric_floor(ref),
     )
@@ -132,15 +131,14 @@ def iteration_errors(
     return np.array(rows, dtype=float).reshape(-1, 2)
 
 
-def read_bands(path: str | Path) -> dict[int, Band]:
-    """The trajectory bands ``band_lo`` / ``band_hi`` (N, k) of each iteration group
-    that has both; an empty dict when the study has none."""
+def bands_of(record: StudyRecord) -> dict[int, Band]:
+    """The trajectory bands ``band_lo`` / ``band_hi`` (N, k) of each iteration that has
+    both, by iteration index; an empty dict when the study has none."""
     bands: dict[int, Band] = {}
-    with h5py.File(path, "r") as f:
-        for name, group in f["iterations"].items():
-            if "band_lo" in group and "band_hi" in group:
-                lo, hi = group["band_lo"][()], group["band_hi"][()]
-                bands[int(name)] = (lo.reshape(lo.shape[0], -1), hi.reshape(hi.shape[0], -1))
+    for it in record.iterations:
+        lo, hi = it.trajectory.band_lo, it.trajectory.band_hi
+        if lo is not None and hi is not None:
+            bands[it.index] = (lo.reshape(lo.shape[0], -1), hi.reshape(hi.shape[0], -1))
     return bands
 
 

@@ -1,14 +1,16 @@
-"""The study store: one HDF5 file per study plus its journal.
+"""The study store: one HDF5 snapshot per study, its journal, its iteration files.
 
 Layout (documented in docs/store.md)::
 
     /                      attrs: format, study, strategy, seed, config (JSON), written,
-                           provenance (JSON: versions, git commit, config hash)
+                           provenance (JSON: versions, git commit, config hash),
+                           iterations_seq (the last iteration file included)
     /doe                   one row per finished job (ok or failed), in finishing order
         z (n,6) y (n,4; NaN when failed) job_id iteration attempt worker wall_s
         status ("ok"|"failed") failure_class message log_tail
         adapter (name version config-hash) diagnostics (JSON object per row)
-    /iterations/NNNN       one group per iteration of the loop
+    /iterations/NNNN       one group per iteration of the loop: an external link to
+                           <file>.iterations/SSSSSS-NNNN-XXXXXXXX.h5 (inline in old stores)
         t (N,) states (N,5) z (N,6) std (N,4)  selected_z (k,6) selected_job_ids (k,)
         band_lo band_hi (N,3), when a trajectory band was computed (docs/band.md)
         attrs: n_calls, change, max_std (4,), fit_s, trajectory_s, status, message
@@ -16,10 +18,13 @@ Layout (documented in docs/store.md)::
     /reference             t states z, attrs: rhs_evaluations, exact_calls, wall_s
 
 Durability: every finished evaluation is first appended to ``<file>.journal``
-(fsync'd, see :mod:`altraj.orchestrator.journal`); the HDF5 file is a snapshot rewritten
-atomically (temporary file, fsync, rename) after each iteration, so a kill at
-any moment leaves the previous snapshot readable and the journal holding every
-evaluation since. :func:`load_study` merges the two.
+(fsync'd, see :mod:`altraj.orchestrator.journal`); each iteration is committed to a
+write-once file of its own with the resume state
+(:mod:`altraj.orchestrator.iteration_files`); the snapshot is rewritten atomically
+(temporary file, fsync, rename) at the start and the end of a run and now and then as
+a compaction. A kill at any moment leaves the previous snapshot readable, every
+committed iteration in its file and every evaluation in the journal.
+:func:`load_study` merges the three.
 """
 
 from __future__ import annotations

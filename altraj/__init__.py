@@ -16,13 +16,7 @@ cheap::
 """
 
 from importlib import import_module
-from importlib.metadata import PackageNotFoundError, version
 from typing import Any
-
-try:
-    __version__ = version("altraj")
-except PackageNotFoundError:  # a checkout that is not installed
-    __version__ = "0+unknown"
 
 # public name -> module that defines it (imported lazily by __getattr__)
 _API = {
@@ -41,7 +35,23 @@ _API = {
 __all__ = ["__version__", *_API]
 
 
+def _installed_version() -> str:
+    """The installed distribution's version ("0+unknown" in a checkout not installed).
+    Looked up on first use: ``importlib.metadata`` costs ~50-150 ms to import, which
+    ``altraj study`` (start-up target 1 s, issue 15) and every worker would pay."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("altraj")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
 def __getattr__(name: str) -> Any:
+    if name == "__version__":
+        value = _installed_version()
+        globals()[name] = value
+        return value
     if name in _API:
         value = getattr(import_module(_API[name]), name)
         globals()[name] = value

@@ -12,7 +12,6 @@ import argparse
 import sys
 from importlib import import_module
 
-from altraj import __version__
 from altraj.common.errors import UserError
 
 # sub-command -> (module, one-line help)
@@ -44,6 +43,20 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+class VersionAction(argparse.Action):
+    """``--version``: the version is looked up only when asked for (``altraj.__version__``
+    imports ``importlib.metadata``, which every other start would pay)."""
+
+    def __init__(self, option_strings: list[str], dest: str, **kwargs: object) -> None:
+        super().__init__(option_strings, dest, nargs=0, help="show the version and exit")
+
+    def __call__(self, parser: argparse.ArgumentParser, *_: object) -> None:
+        import altraj
+
+        print(f"altraj {altraj.__version__}")
+        parser.exit()
+
+
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     """The parser. Given the ``argv`` it will parse, only the sub-command named there is
     imported (a worker should not pay for importing the benchmarks and the report at
@@ -53,7 +66,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
         description="Active-learning trajectory simulation of a hypersonic vehicle "
         "with an expensive aero-propulsive code.",
     )
-    parser.add_argument("--version", action="version", version=f"altraj {__version__}")
+    parser.add_argument("--version", action=VersionAction)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     words = [a for a in argv or () if not a.startswith("-")]
     selected = "*" if argv is None else (words[0] if words else None)

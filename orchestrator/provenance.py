@@ -10,10 +10,13 @@ study config. Which adapter computed a result is recorded per result, in the DoE
 from __future__ import annotations
 
 import hashlib
+import os
 import platform
+import re
 import subprocess
+import sys
+import threading
 from functools import cache
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
@@ -33,17 +36,61 @@ def config_hash(config_json: str) -> str:
     return hashlib.sha256(config_json.encode()).hexdigest()[:16]
 
 
+def _normalised(distribution: str) -> str:
+    """A distribution name as in its ``.dist-info`` directory (PEP 503/427)."""
+    return re.sub(r"[-_.]+", "_", distribution).lower()
+
+
+@cache
+def _dist_info_versions() -> dict[str, str]:
+    """Normalised name -> version of the ``<name>-<version>.dist-info`` directories on
+    ``sys.path``, the first of each name winning as in ``importlib.metadata``: what
+    pip installs (wheels and editable installs). Read from the directory names, a
+    millisecond, instead of importing ``importlib.metadata`` (~50-150 ms, issue 15)."""
+    found: dict[str, str] = {}
+    for entry in sys.path:
+        try:
+            names = os.listdir(entry or ".")
+        except OSError:
+            continue
+        for name in names:
+            if name.endswith(".dist-info") and "-" in name:
+                dist, _, release = name.removesuffix(".dist-info").partition("-")
+                found.setdefault(_normalised(dist), release)
+    return found
+
+
 def _version(distribution: str) -> str | None:
+    """The installed version of ``distribution`` (None when it is not installed)."""
+    release = _dist_info_versions().get(_normalised(distribution))
+    if release is not None:
+        return release
+    from importlib.metadata import PackageNotFoundError, version  # eggs, zips, ...
+
     try:
         return version(distribution)
     except PackageNotFoundError:
         return None
 
 
-@cache
+_git_lock = threading.Lock()  # one git lookup, whether prefetched or asked for first
+
+
+def prefetch() -> None:
+    """Start looking up the git commit in the background: the two ``git`` processes
+    (~20-50 ms) then overlap with the imports of the study loop (issue 15, start-up)."""
+    threading.Thread(target=git_commit, name="altraj-provenance", daemon=True).start()
+
+
 def git_commit() -> str | None:
     """The commit of the checkout altraj runs from (``+dirty`` with local changes),
     or None when it is not a git checkout (an installed wheel) or git is missing."""
+    with _git_lock:
+        return _git_commit()
+
+
+@cache
+def _git_commit() -> str | None:
     root = Path(__file__).resolve().parent.parent
     if not (root / ".git").exists():
         return None
@@ -69,10 +116,8 @@ def git_commit() -> str | None:
 
 def collect(config_json: str) -> dict[str, Any]:
     """The provenance of a study with this config (module docstring)."""
-    from altraj import __version__
-
     return {
-        "altraj": __version__,
+        "altraj": _version("altraj") or "0+unknown",
         "git_commit": git_commit(),
         "python": platform.python_version(),
         **{key: _version(dist) for dist, key in DEPENDENCIES.items()},

@@ -93,7 +93,8 @@ def test_compactions_keep_the_snapshot_within_a_doubling_of_the_study(tmp_path):
     lags = []
     for i in range(4 * COMPACT_MIN):
         _advance(store, i)
-        lags.append(i + 1 - len(read_snapshot(path).doe))
+        with h5py.File(path) as f:  # rows the snapshot file lacks
+            lags.append(i + 1 - len(f["doe/z"]))
     store.close()
     assert max(lags) < 2 * COMPACT_MIN  # the snapshot was rewritten now and then
     assert min(lags[COMPACT_MIN:]) == 0

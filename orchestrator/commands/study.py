@@ -123,6 +123,9 @@ progress_printer = ProgressPrinter()  # the progress table on stderr (commands/o
 
 
 def run(args: argparse.Namespace) -> int:
+    from altraj.orchestrator import provenance
+
+    provenance.prefetch()  # git runs while the loop is imported (start-up, issue 15)
     from altraj.orchestrator.evaluator import LocalEvaluator
     from altraj.orchestrator.reference import exact_model, load_reference
     from altraj.orchestrator.store import StudyStore

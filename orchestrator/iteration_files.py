@@ -133,7 +133,9 @@ class IterationFiles(Generic[T]):
 
     def commit(self, iteration: T, index: int, extra_json: str) -> str:
         """Write ``iteration``'s file durably; its link target."""
-        self.dir.mkdir(exist_ok=True)
+        if not self.dir.is_dir():
+            self.dir.mkdir()
+            fsync_dir(self.store.parent)  # the directory's own entry, durable
         self.seq += 1
         name = f"{self.seq:06d}-{index:04d}-{secrets.token_hex(4)}.h5"
         path, tmp = self.dir / name, self.dir / (name + ".tmp")

@@ -54,11 +54,11 @@ from altraj.orchestrator.iteration_files import (
     fsync_dir,
     iterations_dir,
     linked_files,
+    read_state,
 )
 from altraj.orchestrator.journal import Journal, JournalError, read_journal
 
 STORE_FORMAT = "altraj-study-1"
-RECORD_EXTRA = "record_extra"  # an iteration file's attribute: StudyRecord.extra (JSON) then
 _STR = h5py.string_dtype()
 
 
@@ -317,18 +317,10 @@ def write_iteration(group: h5py.Group, it: IterationRecord) -> None:
     )
 
 
-def _write_iteration_file(f: h5py.File, it: IterationRecord, extra_json: str) -> None:
-    """An iteration file's root: the iteration and the record's resume state then."""
-    write_iteration(f, it)
-    f.attrs[RECORD_EXTRA] = extra_json
-
-
 def _read_iteration(g: h5py.Group) -> IterationRecord:
-    trajectory = read_trajectory(g)
-    trajectory.attrs.pop(RECORD_EXTRA, None)
     return IterationRecord(
         index=int(g.attrs["index"]),
-        trajectory=trajectory,
+        trajectory=read_trajectory(g),
         selected_z=g["selected_z"][()],
         selected_job_ids=[_plain(s) for s in g["selected_job_ids"][()]],
         n_calls=int(g.attrs["n_calls"]),
@@ -382,11 +374,12 @@ def _write_snapshot_file(tmp: Path, record: StudyRecord, links: dict[int, str], 
 @dataclass
 class _OnDisk:
     """A store as read: its record (snapshot and committed iteration files, no journal),
-    the snapshot's last iteration file, and the file (name in ``<store>.iterations``)
-    holding each iteration."""
+    the snapshot's last iteration file, the last committed one, and the file (name in
+    ``<store>.iterations``) holding each iteration."""
 
     record: StudyRecord
     seq: int
+    committed: int
     files: dict[int, str]
 
 
@@ -419,7 +412,7 @@ def _read_store(path: Path) -> _OnDisk:
         links = linked_files(f)
         for name in sorted(f["iterations"]):
             if int(name) in links:  # in its file: <store>.iterations/<file> (renamed stores)
-                record.iterations.append(_read_iteration_file(path, links[int(name)])[0])
+                record.iterations.append(_read_iteration_file(path, links[int(name)]))
             else:  # inline (a store written before iteration files existed)
                 record.iterations.append(_read_iteration(f["iterations"][name]))
         if "stop" in f:
@@ -428,20 +421,26 @@ def _read_store(path: Path) -> _OnDisk:
         if "reference" in f:
             record.reference = read_trajectory(f["reference"])
     files = {index: Path(target).name for index, target in links.items()}
-    for _, index, file in committed_after(path, seq):
-        it, extra = _read_iteration_file(path, file.name)
-        record.iterations = [i for i in record.iterations if i.index < index] + [it]
-        record.extra = json.loads(extra)
-        files[index] = file.name
-    return _OnDisk(record, seq, files)
+    try:
+        state = read_state(path)
+    except (OSError, ValueError) as exc:
+        raise StoreError(f"{path}: the iteration state cannot be read: {exc}") from None
+    committed = seq if state is None else state[0]
+    if committed > seq and state is not None:
+        for _, index, file in committed_after(path, seq, committed):
+            it = _read_iteration_file(path, file.name)
+            record.iterations = [i for i in record.iterations if i.index < index] + [it]
+            files[index] = file.name
+        record.extra = json.loads(state[1])
+    return _OnDisk(record, seq, committed, files)
 
 
-def _read_iteration_file(store: Path, target: str) -> tuple[IterationRecord, str]:
-    """The iteration in ``<store>.iterations/<name of target>`` and its ``record_extra``."""
+def _read_iteration_file(store: Path, target: str) -> IterationRecord:
+    """The iteration in ``<store>.iterations/<name of target>``."""
     file = iterations_dir(store) / Path(target).name
     try:
         with h5py.File(file, "r") as g:
-            return _read_iteration(g), _plain(g.attrs.get(RECORD_EXTRA, "{}"))
+            return _read_iteration(g)
     except (KeyError, OSError):
         raise StoreError(
             f"{store}: {file} cannot be read; a store is its file, its journal and the "
@@ -571,7 +570,7 @@ class StudyStore:
         self.os_lock = os_lock  # held until close(): no second process on this store
         self.journal = Journal(journal_path(self.path))
         self.lock = threading.RLock()  # also taken by readers on other threads
-        self.files = IterationFiles(self.path, _write_iteration_file)  # one per iteration
+        self.files = IterationFiles(self.path, write_iteration)  # one per iteration
         self._compacted = (len(record.iterations), 0.0, time.monotonic())  # (its, s, when)
 
     @classmethod
@@ -600,7 +599,7 @@ class StudyStore:
         try:
             stored = _load(Path(path))
             store = cls(path, stored.record, os_lock)
-            store.files.reopen(stored.seq)
+            store.files.reopen(stored.seq, stored.committed)
         except BaseException:
             os_lock.release()
             raise

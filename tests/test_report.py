@@ -185,7 +185,7 @@ def test_trajectory_figure_draws_stored_bands(study_path: Path, tmp_path: Path) 
     banded = tmp_path / "banded.h5"
     shutil.copy(study_path, banded)  # a store (renamed) is its file and its iteration files
     shutil.copytree(iterations_dir(study_path), iterations_dir(banded))
-    files = sorted(iterations_dir(banded).iterdir())
+    files = sorted(iterations_dir(banded).glob("*.h5"))
     assert files
     for file in files:  # each iteration file's root is the iteration's group
         with h5py.File(file, "a") as group:

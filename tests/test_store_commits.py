@@ -4,6 +4,7 @@ write, a redone iteration, old stores with inline iterations, renamed stores."""
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import shutil
@@ -72,7 +73,7 @@ def test_a_commit_writes_one_file_and_readers_see_it_before_any_compaction(tmp_p
         _advance(store, i)
     with h5py.File(path) as f:  # no compaction yet: the snapshot file lags ...
         assert list(f["iterations"]) == [] and len(f["doe/z"]) == 0
-    assert len(committed_after(path, 0)) == 3  # ... and every iteration has its file
+    assert len(committed_after(path, 0, 3)) == 3  # ... and every iteration has its file
     assert [it.index for it in read_snapshot(path).iterations] == [0, 1, 2]
     assert read_snapshot(path).doe == []  # the results since are in the journal
     seen = load_study(path)
@@ -80,7 +81,8 @@ def test_a_commit_writes_one_file_and_readers_see_it_before_any_compaction(tmp_p
     assert seen.extra == {"last": 2}
     assert [r.job_id for r in seen.doe] == ["r00000", "r00001", "r00002"]
     np.testing.assert_array_equal(seen.iterations[2].trajectory.states, np.full((9, 5), 2.0))
-    assert "record_extra" not in seen.iterations[2].trajectory.attrs
+    state = json.loads((iterations_dir(path) / "state.json").read_text())
+    assert state == {"seq": 3, "extra": {"last": 2}}  # the resume state, once
     store.close()
     with h5py.File(path) as f:  # closed: the snapshot links every iteration (plain h5py)
         assert sorted(f["iterations"]) == ["0000", "0001", "0002"]
@@ -127,15 +129,20 @@ def test_a_failed_commit_is_one_line_and_keeps_what_was_committed(tmp_path, monk
     store.close()
 
 
-def test_a_kill_mid_commit_leaves_a_tmp_that_readers_ignore_and_the_writer_removes(tmp_path):
+def test_a_kill_mid_commit_leaves_files_that_readers_ignore_and_the_writer_removes(tmp_path):
     path = tmp_path / "s.h5"
     store = StudyStore.create(path, _record())
     _advance(store, 0)
-    store.journal.close()  # as if killed while writing the next file:
-    (iterations_dir(path) / "000002-0001-0123abcd.h5.tmp").write_bytes(b"half an HDF5 file")
-    assert [it.index for it in load_study(path).iterations] == [0]
+    _advance(store, 1)
+    store.journal.close()  # as if killed after iteration 1's file, before its state:
+    state = iterations_dir(path) / "state.json"
+    state.write_text(json.dumps({"seq": 1, "extra": {"last": 0}}))
+    (iterations_dir(path) / "000003-0002-0123abcd.h5.tmp").write_bytes(b"half an HDF5 file")
+    seen = load_study(path)
+    assert [it.index for it in seen.iterations] == [0] and seen.extra == {"last": 0}
     resumed = StudyStore.resume(path)
     assert not list(iterations_dir(path).glob("*.tmp"))
+    assert len(committed_after(path, 0, 10**6)) == 1  # the uncommitted file is gone
     _advance(resumed, 1)
     resumed.close()
     assert [it.index for it in load_study(path).iterations] == [0, 1]
@@ -177,7 +184,7 @@ def test_an_old_store_with_inline_iterations_reads_and_resumes(tmp_path):
     seen = load_study(path)
     assert [it.index for it in seen.iterations] == [0, 1, 2]
     np.testing.assert_array_equal(seen.iterations[1].trajectory.t, _iteration(1).trajectory.t)
-    assert len(list(iterations_dir(path).iterdir())) == 3  # migrated at the compaction
+    assert len(list(iterations_dir(path).glob("*.h5"))) == 3  # migrated at the compaction
 
 
 def test_a_renamed_store_reads_whole_and_a_missing_directory_is_one_line(tmp_path):

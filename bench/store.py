@@ -10,9 +10,10 @@ compaction of the snapshot; docs/store.md). At ``--checkpoints`` iteration count
 same record is also written whole, in the same run, to a second file
 (:func:`~altraj.orchestrator.store.write_snapshot` without iteration files: every
 iteration rewritten, what each iteration cost before issue 15): the baseline. The
-floor is the cost of the ``fsync`` calls a commit makes (a small file and its
-directory) on the same disk. Reported per checkpoint: the median commit over the
-iterations since the previous checkpoint and the largest (a compaction), the whole
+floor is the cost of the ``fsync`` calls a commit makes (two small files, the
+directory after each) on the same disk. Reported per checkpoint: the median commit over the
+iterations since the previous checkpoint (wall and process CPU time: the CPU part is
+what load on a shared disk does not inflate) and the largest (a compaction), the whole
 rewrite (median of ``--repeats``) and the ratio of the two medians.
 """
 
@@ -95,10 +96,10 @@ def _write_and_fsync(probe: Path) -> None:
 
 
 def fsync_floor_s(directory: Path, repeats: int = 20) -> float:
-    """Median cost [s] of what a commit must make durable at least: a small file (the
-    iteration's) and its directory."""
+    """Median cost [s] of what a commit must make durable at least: two small files (the
+    iteration's, the state) and their directory after each."""
     probe = directory / "fsync-probe"
-    value = median_s(lambda: _write_and_fsync(probe), repeats)
+    value = median_s(lambda: (_write_and_fsync(probe), _write_and_fsync(probe)), repeats)
     probe.unlink()
     return value
 
@@ -112,14 +113,15 @@ def measure(args: argparse.Namespace, directory: Path) -> dict[str, Any]:
     store.finished(*(_row(k, 0, rng) for k in range(args.initial)))
     step = max(1, args.iterations // args.checkpoints)
     marks = sorted({min(args.iterations, step * (k + 1)) for k in range(args.checkpoints)})
-    rows, window = [], []
+    rows, window, cpu = [], [], []
     try:
         for i in range(args.iterations):
             store.finished(*(_row(k, i + 1, rng) for k in range(args.points)))
             store.record.iterations.append(_iteration(i, args.steps, len(store.record.doe), rng))
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             store.commit_iterations()  # what Study pays after each iteration
             window.append(time.perf_counter() - start)
+            cpu.append(time.process_time() - start_cpu)
             if i + 1 in marks:
                 whole = median_s(
                     lambda: write_snapshot(directory / "whole.h5", store.record), args.repeats
@@ -131,11 +133,12 @@ def measure(args: argparse.Namespace, directory: Path) -> dict[str, Any]:
                         "points": len(store.record.doe),
                         "commit_ms": commit * 1e3,
                         "commit_max_ms": max(window) * 1e3,
+                        "commit_cpu_ms": statistics.median(cpu) * 1e3,
                         "whole_ms": whole * 1e3,
                         "ratio": whole / commit,
                     }
                 )
-                window = []
+                window, cpu = [], []
     finally:
         store.close()
     return {
@@ -162,10 +165,10 @@ def run(args: argparse.Namespace) -> int:
     print(machine_line(out["machine"]))
     print(f"store in {out['directory']}; {out['settings']}")
     print(f"floor (the fsyncs of one commit): {out['fsync_floor_ms']:.2f} ms")
-    headers = ["iterations", "points", "commit [ms]", "max", "whole rewrite [ms]", "ratio"]
+    headers = ["iterations", "points", "commit [ms]", "CPU", "max", "whole rewrite [ms]", "ratio"]
     table = [
-        [r["iterations"], r["points"], f"{r['commit_ms']:.2f}", f"{r['commit_max_ms']:.1f}",
-         f"{r['whole_ms']:.1f}", f"{r['ratio']:.1f}"]
+        [r["iterations"], r["points"], f"{r['commit_ms']:.2f}", f"{r['commit_cpu_ms']:.2f}",
+         f"{r['commit_max_ms']:.1f}", f"{r['whole_ms']:.1f}", f"{r['ratio']:.1f}"]
         for r in out["checkpoints"]
     ]  # fmt: skip
     print(format_table(headers, table))

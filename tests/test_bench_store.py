@@ -18,6 +18,7 @@ def test_store_bench_json(capsys: pytest.CaptureFixture[str], tmp_path) -> None:
     assert [r["points"] for r in doc["checkpoints"]] == [20 + 4 * 10, 20 + 4 * 20]
     for row in doc["checkpoints"]:
         assert 0 < row["commit_ms"] <= row["commit_max_ms"] and row["whole_ms"] > 0
+        assert row["commit_cpu_ms"] >= 0
         assert row["ratio"] == pytest.approx(row["whole_ms"] / row["commit_ms"])
     assert doc["fsync_floor_ms"] > 0 and list(tmp_path.iterdir()) == []  # cleaned up
 

@@ -14,7 +14,7 @@
 #      asks it to stop: it collects the jobs in flight and exits);
 #   4. sends SIGTERM to the workers (a worker finishes its current job, then
 #      exits), waits a grace period, and cancels whatever is left.
-# The study store (FILE.h5 + FILE.h5.journal) is written in the submission
+# The study store (FILE.h5 + FILE.h5.journal + FILE.h5.iterations/) is written in the submission
 # directory. Submitting the same script again resumes the study (--resume is
 # added when the store exists), so a study longer than the partition's time
 # limit is a chain of jobs (sbatch --dependency=afterany:JOBID ...).

@@ -57,7 +57,7 @@ import queue
 import secrets
 import threading
 import time
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -155,6 +155,9 @@ class _Job:
     worker_id: str | None = None
     deadline: float = 0.0
     leases: dict[str, str] = field(default_factory=dict)  # every lease issued: token -> worker
+    # leases whose worker is known to be done with the job (it sent a result under it, or
+    # asked for other work): they end without a revocation when the job finishes
+    ended: set[str] = field(default_factory=set)
     orphaned_at: float | None = None  # its worker's token disappeared at (monotonic s)
 
 
@@ -234,7 +237,8 @@ class Dispatcher:
         self._jobs: dict[str, _Job] = {}
         self._queue: deque[str] = deque()
         self._running: dict[str, _Job] = {}  # job id -> job, for the jobs under a lease
-        self._held: deque[_Held] = deque()
+        self._running_of: dict[str, dict[str, _Job]] = {}  # worker id -> its running jobs
+        self._held: OrderedDict[str, _Held] = OrderedDict()  # worker id -> its pull, oldest first
         self._unregistered: deque[_Held] = deque()  # pulls waiting for their token
         self._live: dict[str, dict[str, Any]] = {}
         self._adopted: dict[str, _Job] = {}  # resumed jobs left to their last lease's worker
@@ -353,17 +357,34 @@ class Dispatcher:
         """Leave a resumed job to the worker of its last lease (caller holds ``_lock``):
         it is running there, or its result is on its way; see :meth:`_check_adopted`."""
         lease_id, worker_id = list(job.leases.items())[-1]
-        for other in self._adopted.values():  # a worker holds one job: its newest lease
-            if other.worker_id == worker_id:
-                self._running.pop(other.job_id, None)
+        for other in list(self._running_of.get(worker_id, {}).values()):
+            if other.job_id in self._adopted:  # a worker holds one job: its newest lease
+                self._stop_running_locked(other)
                 self._adopted.pop(other.job_id)
                 other.state, other.lease_id, other.worker_id = JobState.QUEUED, None, None
                 self._queue.append(other.job_id)
-                break
-        job.state, job.lease_id, job.worker_id = JobState.RUNNING, lease_id, worker_id
-        job.deadline = time.monotonic() + self.config.lease_s
-        self._running[job.job_id] = job
+        self._start_running_locked(job, lease_id, worker_id, time.monotonic() + self.config.lease_s)
         self._adopted[job.job_id] = job
+
+    def _start_running_locked(
+        self, job: _Job, lease_id: str, worker_id: str, deadline: float
+    ) -> None:
+        """``job`` runs under ``lease_id`` on ``worker_id`` until ``deadline`` (monotonic
+        s), indexed by job and by worker (caller holds ``_lock``)."""
+        job.state, job.lease_id, job.worker_id = JobState.RUNNING, lease_id, worker_id
+        job.deadline, job.orphaned_at = deadline, None
+        self._running[job.job_id] = job
+        self._running_of.setdefault(worker_id, {})[job.job_id] = job
+
+    def _stop_running_locked(self, job: _Job) -> None:
+        """Take ``job`` out of the running indexes (its fields stay; caller holds ``_lock``)."""
+        if self._running.pop(job.job_id, None) is None or job.worker_id is None:
+            return
+        mine = self._running_of.get(job.worker_id)
+        if mine is not None:
+            mine.pop(job.job_id, None)
+            if not mine:
+                del self._running_of[job.worker_id]
 
     def stop_leasing(self) -> None:
         """No lease from now on (a stop): held pulls are answered, running jobs report."""
@@ -384,8 +405,7 @@ class Dispatcher:
     def idle_workers(self) -> int:
         """Live workers that hold no lease."""
         with self._lock:
-            busy = {j.worker_id for j in self._running.values()}
-            return len(self._live.keys() - busy)
+            return len(self._live.keys() - self._running_of.keys())
 
     def snapshot(self) -> DispatcherStatus:
         """Job and worker counters now."""
@@ -518,8 +538,8 @@ class Dispatcher:
     def _drain_on_stop(self) -> None:
         stopping = NoJob(retry_after_s=1.0, reason="orchestrator stopping").encode()
         with self._lock:
-            held_pulls = [*self._held, *self._unregistered]
-            self._held, self._unregistered = deque(), deque()
+            held_pulls = [*self._held.values(), *self._unregistered]
+            self._held, self._unregistered = OrderedDict(), deque()
         for held in held_pulls:
             try:
                 held.query.reply(self.keys.jobs, stopping)
@@ -556,7 +576,7 @@ class Dispatcher:
         with self._lock:
             job = None if self._held else self._lease_locked(request.worker_id)
             if job is None:
-                self._held.append(_Held(query, request.worker_id, expires))
+                self._held[request.worker_id] = _Held(query, request.worker_id, expires)
         if job is not None:
             self._send_job(query, job)
             return False
@@ -564,26 +584,23 @@ class Dispatcher:
         return True
 
     def _worker_is_idle(self, worker_id: str, capabilities: Mapping[str, Any]) -> None:
-        """A worker asks for work: it holds no job, so any lease it has is orphaned."""
+        """A worker asks for work: it holds no job, so any lease it has is orphaned (and
+        ended: it computes nothing under it). O(1) but for those orphans (on every result)."""
         with self._lock:
             if worker_id in self._live:  # only its liveliness token registers a worker
                 self._live[worker_id] = dict(capabilities)
-            orphans = [j for j in self._running.values() if j.worker_id == worker_id]
-            stale = self._take_held_of(worker_id)
-        for held in stale:  # a pull that the worker gave up waiting for
-            held.query.drop()
+            orphans = list(self._running_of.get(worker_id, {}).values())
+            for job in orphans:
+                if job.lease_id is not None:
+                    job.ended.add(job.lease_id)
+            stale = self._held.pop(worker_id, None)
+        if stale is not None:  # a pull that the worker gave up waiting for
+            stale.query.drop()
         for job in orphans:
             if self._adopted.pop(job.job_id, None) is not None:  # it never held it
                 self._requeue(job, f"worker {worker_id} of its last lease asked for other work")
             else:
                 self._lease_lost(job, f"worker {worker_id} asked for work while holding it")
-
-    def _take_held_of(self, worker_id: str) -> list[_Held]:
-        """Remove and return the held pulls of one worker (caller holds ``_lock``)."""
-        mine = [h for h in self._held if h.worker_id == worker_id]
-        for held in mine:
-            self._held.remove(held)
-        return mine
 
     def _serve_held(self) -> None:
         """Hand queued jobs to held pulls, oldest first."""
@@ -591,10 +608,10 @@ class Dispatcher:
             with self._lock:
                 if not self._held:
                     return
-                job = self._lease_locked(self._held[0].worker_id)
+                job = self._lease_locked(next(iter(self._held)))
                 if job is None:
                     return
-                held = self._held.popleft()
+                _, held = self._held.popitem(last=False)
             self._send_job(held.query, job)
             held.query.drop()
 
@@ -629,13 +646,8 @@ class Dispatcher:
                 return [None] * len(picked)
         deadline = time.monotonic() + self.config.lease_s
         for job, lease_id, worker_id in leases:
-            job.state = JobState.RUNNING
-            self._running[job.job_id] = job
-            job.lease_id = lease_id
             job.leases[lease_id] = worker_id
-            job.worker_id = worker_id
-            job.deadline = deadline
-            job.orphaned_at = None
+            self._start_running_locked(job, lease_id, worker_id, deadline)
         return [None if p is None else p[0] for p in picked]
 
     def _job_message(self, job: _Job) -> Job:
@@ -653,8 +665,8 @@ class Dispatcher:
         grace = self.config.reconnect_grace_s
         with self._lock:
             expired = []
-            while self._held and (self._held[0].expires <= now or self._stopping):
-                expired.append(self._held.popleft())
+            while self._held and (next(iter(self._held.values())).expires <= now or self._stopping):
+                expired.append(self._held.popitem(last=False)[1])
             strangers = []
             while self._unregistered and self._unregistered[0].expires <= now:
                 strangers.append(self._unregistered.popleft())
@@ -693,9 +705,8 @@ class Dispatcher:
     def _on_alive(self, worker_id: str) -> None:
         with self._lock:
             self._live.setdefault(worker_id, {})
-            for job in self._running.values():
-                if job.worker_id == worker_id:
-                    job.orphaned_at = None  # back (the link had dropped): the lease goes on
+            for job in self._running_of.get(worker_id, {}).values():
+                job.orphaned_at = None  # back (the link had dropped): the lease goes on
             waiting = [h for h in self._unregistered if h.worker_id == worker_id]
             for held in waiting:
                 self._unregistered.remove(held)
@@ -711,12 +722,12 @@ class Dispatcher:
         now = time.monotonic()
         with self._lock:
             self._live.pop(worker_id, None)
-            for job in self._running.values():
-                if job.worker_id == worker_id and job.orphaned_at is None:
+            for job in self._running_of.get(worker_id, {}).values():
+                if job.orphaned_at is None:
                     job.orphaned_at = now
-            gone_pulls = self._take_held_of(worker_id)
-        for held in gone_pulls:
-            held.query.drop()
+            gone_pull = self._held.pop(worker_id, None)
+        if gone_pull is not None:
+            gone_pull.query.drop()
         self.publish_progress({"event": "worker", "worker_id": worker_id, "state": "gone"})
 
     def _lease_lost(self, job: _Job, reason: str) -> None:
@@ -737,9 +748,9 @@ class Dispatcher:
     def _requeue(self, job: _Job, reason: str) -> None:
         """Put a running job back at the head of the queue (its leases stay valid)."""
         with self._lock:
+            self._stop_running_locked(job)
             job.state, job.lease_id, job.worker_id = JobState.QUEUED, None, None
             job.orphaned_at = None
-            self._running.pop(job.job_id, None)
             self._adopted.pop(job.job_id, None)
             self._queue.appendleft(job.job_id)
             self._counters.requeued += 1
@@ -765,19 +776,22 @@ class Dispatcher:
 
     def _mark_final(self, job: _Job, result: EvaluationResult, by_lease: str | None = None) -> None:
         """The job is recorded finished (``by_lease``: the lease its result came under,
-        None for a failure decided here): never hand it out again; revoke its other leases."""
+        None for a failure decided here): never hand it out again; revoke its other leases
+        that have not ended (:attr:`_Job.ended`)."""
         with self._lock:
             if job.state is JobState.QUEUED:  # finished by a lease from before a restart:
                 self._queue.remove(job.job_id)  # never hand it out again
+            self._stop_running_locked(job)
             job.state = JobState.DONE if result.ok else JobState.FAILED
-            self._running.pop(job.job_id, None)
             self._adopted.pop(job.job_id, None)
             job.lease_id = None
             if result.ok:
                 self._counters.done += 1
             else:
                 self._counters.failed += 1
-            revoked = {t: w for t, w in job.leases.items() if t != by_lease}
+            # only leases a worker may still compute under: not the one the result came
+            # under, nor one whose worker returned a result or asked for other work
+            revoked = {t: w for t, w in job.leases.items() if t != by_lease and t not in job.ended}
             self._counters.revoked += len(revoked)
         self._finished.put(result)
         self._job_event(job, job.state, worker_id=result.worker, message=result.message)
@@ -848,7 +862,10 @@ class Dispatcher:
                     query.reply_err(f"not recorded: {exc}".encode())
                 return
         for _, result, verdict in judged:
-            if verdict.status == "duplicate":
+            if verdict.status == "accepted":  # its worker is done with the job
+                with self._lock:
+                    self._jobs[result.job_id].ended.add(result.lease_id)
+            elif verdict.status == "duplicate":
                 log.warning("duplicate result job=%s worker=%s", result.job_id, result.worker_id)
                 with self._lock:
                     self._counters.duplicates += 1

@@ -9,7 +9,7 @@ from collections.abc import Iterator
 
 import pytest
 import zenoh
-from zenoh_cluster import free_endpoint
+from zenoh_cluster import ResultQuery, free_endpoint
 
 from altraj.common.failures import FailureClass
 from altraj.common.keys import StudyKeys
@@ -21,23 +21,6 @@ from altraj.orchestrator.evaluator import EvaluationResult
 pytestmark = pytest.mark.zenoh
 KEYS = StudyKeys("s1")
 Z = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-
-
-class _ResultQuery:
-    """What the results handler uses of a ``zenoh.Query``: payload, reply, drop."""
-
-    def __init__(self, result: Result) -> None:
-        self.payload = zenoh.ZBytes(result.encode())
-        self.replies: list[bytes] = []
-
-    def reply(self, key: str, payload: bytes) -> None:
-        self.replies.append(payload)
-
-    def reply_err(self, payload: bytes) -> None:
-        raise AssertionError(f"result refused: {payload!r}")
-
-    def drop(self) -> None:
-        pass
 
 
 @pytest.fixture
@@ -90,7 +73,7 @@ def test_a_job_finished_in_a_batch_is_not_requeued_by_its_other_leases_failure(
     transient = Result(
         job_id="x", lease_id=new.lease_id, worker_id="a", attempt=2, z=Z, failure=failure, wall_s=1
     )
-    batch = [_ResultQuery(final), _ResultQuery(transient)]
+    batch = [ResultQuery(final), ResultQuery(transient)]
     with dispatcher._serve:  # as the results thread hands over a batch
         dispatcher._on_results(batch)
     assert [decode(Ack, q.replies[0]).status for q in batch] == ["accepted", "accepted"]

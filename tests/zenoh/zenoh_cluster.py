@@ -19,12 +19,31 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from altraj.common.messages import Message
 from altraj.common.session import client_transport, open_session
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 ENV = dict(os.environ, PYTHONPATH=f"{ROOT}{os.pathsep}{HERE}")
 FAKE_ADAPTER = "zenoh_fake_adapter:make"
+
+
+class ResultQuery:
+    """What the dispatcher's results handler uses of a ``zenoh.Query`` (payload, reply,
+    drop), to hand it a batch of results as its results thread would."""
+
+    def __init__(self, result: Message) -> None:
+        self.payload = zenoh.ZBytes(result.encode())
+        self.replies: list[bytes] = []
+
+    def reply(self, key: str, payload: bytes) -> None:
+        self.replies.append(payload)
+
+    def reply_err(self, payload: bytes) -> None:
+        raise AssertionError(f"result refused: {payload!r}")
+
+    def drop(self) -> None:
+        pass
 
 
 def free_endpoint() -> str:

@@ -14,8 +14,8 @@ batch of each per round), so they share the machine's load; the ratio
 full / raw is the median of the per-round ratios. The CPU time (user + system) that
 the orchestrator side (every thread of the measuring process) and the workers of
 each kind spend during the timed batches is reported per job too (Linux ``/proc``).
-The clock of a batch runs from the first submission to the last result recorded,
-and the waiting thread
+The clock of a batch runs from the first submission (raw: the first job's encoding)
+to the last result recorded, and the waiting thread
 is woken once per batch for all three (a consumer blocked in
 ``Dispatcher.take_results`` would be woken once per result and pay a GIL
 hand-off each time).

@@ -78,11 +78,13 @@ class RawQueue:
                 self._reached.set()
 
     def run_batch(self, n: int, timeout_s: float = 120.0) -> float:
-        """Queue ``n`` no-op jobs and wait for their results; returns the wall time [s]."""
+        """Queue ``n`` no-op jobs and wait for their results; returns the wall time [s].
+        The clock includes encoding the jobs, as the full protocol's includes submitting
+        them (the producer's work per job on both sides)."""
+        start = time.perf_counter()
         jobs = [
             json.dumps({"id": f"j{i}", "z": [float(i), 0, 0, 0, 0, 0]}).encode() for i in range(n)
         ]
-        start = time.perf_counter()
         with self._lock:
             self._target = self._results + n
             self._reached.clear()

@@ -247,6 +247,16 @@ class ControlReply(Message):
     message: str = Field(default="", max_length=MAX_MESSAGE_CHARS)
 
 
+_JOB_INPUT: TypeAdapter[tuple[str, tuple[float, ...]]] = TypeAdapter(tuple[Name, Z6])
+
+
+def check_job_input(job_id: str, z: Any) -> tuple[float, ...]:
+    """``z`` as the tuple a :class:`Job` carries, if ``job_id`` and ``z`` (6 finite
+    floats) are valid there; else a ``ValidationError`` (a ``ValueError``). The same
+    checks as building a ``Job`` (its ``Name`` and ``Z6`` fields), without the rest."""
+    return _JOB_INPUT.validate_python((job_id, z))[1]
+
+
 M = TypeVar("M", bound=Message)
 Bytes = bytes | bytearray | memoryview | None
 

@@ -88,6 +88,7 @@ from altraj.common.messages import (
     Result,
     Status,
     WorkerStatus,
+    check_job_input,
     decode,
 )
 from altraj.common.session import undeclare
@@ -222,6 +223,7 @@ class Dispatcher:
         on_lease: LeaseFn | None = None,
     ) -> None:
         self.keys = StudyKeys(study)
+        self._results_key = self.keys.results  # the key of every ack (built once)
         self.config = config or DispatcherConfig()
         self._session = session
         self._record = record
@@ -322,8 +324,7 @@ class Dispatcher:
         """Queue one evaluation of z (6,) under a unique job id. ``leases`` (token ->
         worker id, in issue order): the journaled leases of a resumed job; their results
         are accepted, and the job is left to the worker of the last one while it lives."""
-        job = _Job(job_id, tuple(np.asarray(z, dtype=float).reshape(-1).tolist()))
-        Job(job_id=job_id, z=job.z, attempt=1, lease_id="check", lease_s=1.0)  # validates
+        job = _Job(job_id, check_job_input(job_id, np.asarray(z, dtype=float).reshape(-1).tolist()))
         job.leases = dict(leases or {})
         with self._lock:
             if job_id in self._jobs:
@@ -830,11 +831,12 @@ class Dispatcher:
                 return
             self._answer(batch, functools.partial(self._on_results, batch))
 
-    def _on_results(self, queries: Sequence[zenoh.Query]) -> None:
+    def _on_results(self, queries: Sequence[zenoh.Query]) -> bool:
         """Answer results that arrived together. Each is validated and judged; the final
         ones are recorded by one ``record`` call (one group commit) and only then is any
         acknowledged; if that call fails, none is (every worker re-sends). The next
-        jobs the acks carry are leased together (one ``on_lease`` call)."""
+        jobs the acks carry are leased together (one ``on_lease`` call). Every query is
+        dropped here, right after its answer (returns True: :meth:`_answer` need not)."""
         judged: list[tuple[zenoh.Query, Result, _Verdict]] = []
         claimed: set[str] = set()  # jobs finished by a result of this batch
         for query in queries:
@@ -842,12 +844,14 @@ class Dispatcher:
                 result = decode(Result, _payload(query))
             except MessageError as exc:
                 self._reject(query, None, None, exc.reason)
+                query.drop()
                 continue
             verdict = self._judge(result)
             if verdict.final is not None and result.job_id in claimed:
                 verdict = _Verdict("duplicate", "job already done")
             if verdict.status == "rejected":
                 self._reject(query, result.job_id, result.worker_id, verdict.reason)
+                query.drop()
                 continue
             if verdict.final is not None:
                 claimed.add(result.job_id)
@@ -860,7 +864,8 @@ class Dispatcher:
                 log.error("%d result(s): record failed, not acknowledged: %s", len(finals), exc)
                 for query, _, _ in judged:
                     query.reply_err(f"not recorded: {exc}".encode())
-                return
+                    query.drop()
+                return True
         for _, result, verdict in judged:
             if verdict.status == "accepted":  # its worker is done with the job
                 with self._lock:
@@ -881,8 +886,9 @@ class Dispatcher:
                 reason=verdict.reason,
                 job=next_jobs.get(id(result)),
             )
-            query.reply(self.keys.results, ack.encode())
+            query.reply(self._results_key, ack.encode())
             query.drop()  # at once: the reply's end goes out with it, not in another send
+        return True
 
     def _lease_to_senders(self, results: Sequence[Result]) -> dict[int, Job]:
         """Lease a next job to each worker that asked for one with its result (the last

@@ -19,11 +19,10 @@ its call runs to its end and the worker discards its result.
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import zenoh
@@ -55,6 +54,23 @@ class Watched:
     reason: str = ""
 
 
+class _Watching:
+    """The context of :meth:`LeaseWatch.watching` (a class, not a generator: it is
+    entered once per job)."""
+
+    __slots__ = ("_watch", "_watched")
+
+    def __init__(self, watch: LeaseWatch, watched: Watched) -> None:
+        self._watch, self._watched = watch, watched
+
+    def __enter__(self) -> Watched:
+        self._watch._set_current(self._watched)
+        return self._watched
+
+    def __exit__(self, *_exc: object) -> None:
+        self._watch._set_current(None)
+
+
 class LeaseWatch:
     """Cancel subscription and lease-check thread of one worker (see the module docstring).
 
@@ -82,17 +98,14 @@ class LeaseWatch:
         self._thread = threading.Thread(target=self._run, name="altraj-lease-watch", daemon=True)
         self._thread.start()
 
-    @contextlib.contextmanager
-    def watching(self, job: Job) -> Iterator[Watched]:
-        """Watch ``job``'s lease while the block computes it."""
-        watched = Watched(job, time.monotonic() + self.check_s)
+    def watching(self, job: Job) -> _Watching:
+        """Watch ``job``'s lease while the ``with`` block computes it (``as``: its
+        :class:`Watched`). The thread is not woken: see :meth:`_run`."""
+        return _Watching(self, Watched(job, time.monotonic() + self.check_s))
+
+    def _set_current(self, watched: Watched | None) -> None:
         with self._lock:
             self._current = watched
-        try:  # the thread is not woken: see _run
-            yield watched
-        finally:
-            with self._lock:
-                self._current = None
 
     def close(self) -> None:
         """Stop the checks and the subscription."""

@@ -283,7 +283,8 @@ def test_lease_checks_follow_the_journaled_leases_across_an_orchestrator_restart
             time.sleep(0.6)  # checks with no orchestrator: no answer, j0 runs on
             assert not watched.cancelled
             router = open_session(router_transport((endpoint,)))
-            with _dispatcher(router, journal, 2, resumed=leases) as second:
+            grace = DispatcherConfig(hold_s=0.2, reconnect_grace_s=60.0)  # slow reconnects
+            with _dispatcher(router, journal, 2, grace, resumed=leases) as second:
                 wait_for(lambda: second.snapshot().workers_live == 2, 30, "the workers back")
                 assert second.snapshot().running == 1  # j0, left to a
                 time.sleep(0.6)  # checks answered by the new orchestrator: live

@@ -20,6 +20,7 @@ from altraj.common.messages import (
     MessageError,
     NoJob,
     Result,
+    check_job_input,
     decode,
     decode_job_reply,
 )
@@ -100,3 +101,31 @@ def test_keys() -> None:
     assert keys.worker("w1") == "altraj/demo/workers/w1"
     assert keys.worker_id_of("altraj/demo/workers/w1") == "w1"
     assert keys.worker_id_of("altraj/other/workers/w1") is None
+
+
+@pytest.mark.parametrize(
+    ("job_id", "z"),
+    [
+        ("j1", [1.0, 0, 0, 0, 0, 0]),
+        ("j1", (1, 2, 3, 4, 5, 6)),
+        ("j 1", [1.0] * 6),  # not a key chunk
+        ("", [1.0] * 6),
+        ("j1", [1.0] * 5),
+        ("j1", [1.0] * 7),
+        ("j1", [float("nan")] + [0.0] * 5),
+        ("j1", [float("inf")] + [0.0] * 5),
+        ("j1", ["x"] + [0.0] * 5),
+    ],
+)
+def test_check_job_input_accepts_exactly_what_a_job_accepts(job_id: str, z: list) -> None:
+    """The dispatcher's submit check agrees with building the Job itself (the oracle)."""
+    try:
+        expected = Job(job_id=job_id, z=z, attempt=1, lease_id="l1", lease_s=1.0).z
+    except ValueError:
+        expected = None
+    try:
+        got = check_job_input(job_id, z)
+    except ValueError:
+        got = None
+    assert got == expected
+    assert got is None or all(type(v) is float for v in got)

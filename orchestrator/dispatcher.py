@@ -866,11 +866,13 @@ class Dispatcher:
                     query.reply_err(f"not recorded: {exc}".encode())
                     query.drop()
                 return True
+        with self._lock:  # before any job is marked final: these leases are not revoked
+            for _, result, _ in judged:  # their workers are done with the job
+                job = self._jobs.get(result.job_id)
+                if job is not None and job.leases.get(result.lease_id) == result.worker_id:
+                    job.ended.add(result.lease_id)
         for _, result, verdict in judged:
-            if verdict.status == "accepted":  # its worker is done with the job
-                with self._lock:
-                    self._jobs[result.job_id].ended.add(result.lease_id)
-            elif verdict.status == "duplicate":
+            if verdict.status == "duplicate":
                 log.warning("duplicate result job=%s worker=%s", result.job_id, result.worker_id)
                 with self._lock:
                     self._counters.duplicates += 1

@@ -61,7 +61,8 @@ def test_a_job_finished_in_a_batch_is_not_requeued_by_its_other_leases_failure(
     """Worker a holds x, asks for work again (its lease is lost, x is re-leased to it
     under a new lease, attempt 2); the old lease's result and the new lease's transient
     failure then arrive in one batch. The first finishes x; the second must not put it
-    back in the queue (it did: x was handed out and counted done again)."""
+    back in the queue (it did: x was handed out and counted done again), nor count
+    the new lease as revoked: its worker returned its result in the same batch."""
     dispatcher, client, recorded = served
     old = _pull(client)
     new = _pull(client)
@@ -80,3 +81,4 @@ def test_a_job_finished_in_a_batch_is_not_requeued_by_its_other_leases_failure(
     status = dispatcher.snapshot()
     assert (status.done, status.queued, status.running) == (1, 0, 0)
     assert [r.job_id for r in recorded] == ["x"]
+    assert status.revoked == 0  # the new lease ended with its own result in the batch

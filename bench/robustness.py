@@ -57,7 +57,10 @@ from altraj.orchestrator.config import StudyConfig, parse_config
 from altraj.orchestrator.core.metrics import ACCURACY_LEVELS_PCT, accuracy_key, calls_to_accuracy
 from altraj.orchestrator.store import TrajectoryArrays
 
-CURVE_STRATEGIES = ("gp", "goal", "random", "none")
+ORACLE = "oracle"
+"""The greedy oracle bound (:mod:`altraj.bench.oracle`): only when asked for."""
+CURVE_STRATEGIES = ("gp", "goal", "random", "none", ORACLE)
+DEFAULT_STRATEGIES = ("gp", "goal", "random", "none")
 STAGNATION = "gp-stagnation"
 TABLE_CALLS = (50, 75, 100, 150, 200, 250)
 DEFAULT_CHECKPOINTS = "20,30,40,50,75,100,150,200,250"
@@ -68,6 +71,9 @@ ERROR_KEYS = (("alt_pct", "alt"), ("mach_pct", "mach"), ("error_pct", "error"))
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_argument(parser)
     parser.add_argument("--reps", type=int, default=20, help="seeds (initial DoEs)")
+    parser.add_argument(
+        "--first-seed", type=int, default=0, help="the first seed (held-out seeds: e.g. 10)"
+    )
     parser.add_argument("--budget", type=int, default=250, help="exact calls per gp/random run")
     parser.add_argument(
         "--checkpoints",
@@ -79,8 +85,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--strategies",
-        default=",".join(CURVE_STRATEGIES),
-        help="comma-separated subset of " + ",".join(CURVE_STRATEGIES),
+        default=",".join(DEFAULT_STRATEGIES),
+        help="comma-separated subset of "
+        + ",".join(CURVE_STRATEGIES)
+        + f" ({ORACLE}: the greedy oracle bound, altraj.bench.oracle)",
     )
     parser.add_argument(
         "--no-stagnation", action="store_true", help="skip the gp runs with the stagnation rule"
@@ -111,19 +119,30 @@ def task_config(base: StudyConfig, strategy: str, seed: int, rule: str, budget: 
     return parse_config(data, "robustness task")
 
 
-def _study_points(config: StudyConfig, reference: TrajectoryArrays) -> tuple[list[dict], Any]:
-    """Run one in-process study; (its curve: calls and errors per iteration, the summary)."""
+def _study_points(
+    config: StudyConfig, reference: TrajectoryArrays, oracle: bool = False
+) -> tuple[list[dict], Any]:
+    """Run one in-process study; (its curve: calls and errors per iteration, the summary).
+    ``oracle``: the loop's strategy replaced by the greedy oracle (altraj.bench.oracle);
+    then each curve point also has ``fantasy_pct``, the oracle's fantasy error (fixed
+    hyperparameters) of the pick that led to it."""
     from altraj.orchestrator.evaluator import LocalEvaluator
     from altraj.orchestrator.reference import exact_model
     from altraj.orchestrator.study import Study
 
+    exact = exact_model(config)
     study = Study(
         config,
-        LocalEvaluator(
-            exact_model(config).evaluate_point, max_attempts=config.failures.max_attempts
-        ),
+        LocalEvaluator(exact.evaluate_point, max_attempts=config.failures.max_attempts),
         reference=reference,
     )
+    picks = None
+    if oracle:
+        from altraj.bench.oracle import OracleInfill
+
+        assert study.metric is not None  # a reference was given
+        picks = OracleInfill(config, exact, reference, study.metric, study.record.ok_arrays)
+        study.strategy = picks
     summary = study.run()
     curve = [
         {
@@ -134,6 +153,11 @@ def _study_points(config: StudyConfig, reference: TrajectoryArrays) -> tuple[lis
         }
         for h in summary.error_history or []
     ]
+    if picks is not None:
+        fantasy = {p["n"] + 1: p["error_pct"] for p in picks.predicted}
+        for point in curve:
+            if point["calls"] in fantasy:
+                point["fantasy_pct"] = fantasy[point["calls"]]
     return curve, summary
 
 
@@ -153,10 +177,10 @@ def run_task(task: Task, config_json: str, reference: TrajectoryArrays) -> dict[
             curve += _study_points(config, reference)[0]
         last_calls = max(task.checkpoints)
     else:
-        gp_like = "gp" if task.strategy == STAGNATION else task.strategy
+        gp_like = "gp" if task.strategy in (STAGNATION, ORACLE) else task.strategy
         rule = "stagnation" if task.strategy == STAGNATION else "budget"
         config = task_config(base, gp_like, task.seed, rule, task.budget)
-        curve, summary = _study_points(config, reference)
+        curve, summary = _study_points(config, reference, oracle=task.strategy == ORACLE)
         last_calls = summary.exact_calls
         stop = {
             "calls": summary.exact_calls,
@@ -282,14 +306,21 @@ def parse_checkpoints(text: str, budget: int) -> list[int]:
 
 
 def make_tasks(
-    reps: int, budget: int, checkpoints: list[int], strategies: list[str], stagnation: bool
+    reps: int,
+    budget: int,
+    checkpoints: list[int],
+    strategies: list[str],
+    stagnation: bool,
+    first_seed: int = 0,
 ) -> list[Task]:
-    """Every (strategy, seed) task, the slowest kinds first so the pool ends evenly."""
+    """Every (strategy, seed) task for seeds first_seed .. first_seed + reps - 1, the
+    slowest kinds first so the pool ends evenly."""
     sizes = tuple(c for c in checkpoints if c <= budget)
-    order = [s for s in ("none", "gp", "goal", "random") if s in strategies]
+    order = [s for s in (ORACLE, "none", "gp", "goal", "random") if s in strategies]
     if stagnation:
         order.append(STAGNATION)
-    return [Task(s, seed, budget, sizes) for s in order for seed in range(reps)]
+    seeds = range(first_seed, first_seed + reps)
+    return [Task(s, seed, budget, sizes) for s in order for seed in seeds]
 
 
 def run_pool(
@@ -372,6 +403,7 @@ def build_document(
         "stagnation": stagnation_summary(of(STAGNATION)) if of(STAGNATION) else None,
         "settings": {
             "reps": args.reps,
+            "first_seed": getattr(args, "first_seed", 0),
             "budget": args.budget,
             "checkpoints": checkpoints,
             "scenario": getattr(args, "scenario", None),
@@ -531,7 +563,9 @@ def run(args: argparse.Namespace) -> int:
     reference = cached_reference(config, out)
     direct = tolerance_study(config, sweep_factors(args.rtols, config.integrator.rtol), 0.1)
     counts = reference_counts(reference)
-    tasks = make_tasks(args.reps, args.budget, checkpoints, strategies, not args.no_stagnation)
+    tasks = make_tasks(
+        args.reps, args.budget, checkpoints, strategies, not args.no_stagnation, args.first_seed
+    )
     progress(
         f"reference: {counts['reference_exact_calls']} exact calls (tight), production "
         f"direct run {counts['production_exact_calls']}; {len(tasks)} tasks on "

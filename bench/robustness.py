@@ -10,7 +10,13 @@ For each of ``--reps`` seeds (initial DoEs) and each strategy:
 * ``none``: for every checkpoint size, a fresh adapted-LHS DoE of that size with
   the seed, fitted once (strategy ``none``, budget = size): one point per size;
 * ``gp-stagnation`` (unless ``--no-stagnation``): gp with the default stagnation
-  rule, for the calls and the error at the stop (not part of the curves).
+  rule, for the calls and the error at the stop (not part of the curves);
+* ``oracle`` (only when named in ``--strategies``): the greedy oracle bound of
+  :mod:`altraj.bench.oracle` (exact outputs at every candidate, the pick of least true
+  trajectory error after a fixed-hyperparameter fantasy; one point per iteration),
+  budget-stopped like gp; its curve points also carry ``fantasy_pct``.
+
+Seeds ``--first-seed`` .. ``--first-seed + --reps - 1`` (held-out seeds: a later range).
 
 Per run, ``calls_to_accuracy`` (:func:`~altraj.orchestrator.core.metrics.calls_to_accuracy`:
 exact calls to get and stay below 0.1, 0.01, 0.001 % of the larger of the altitude

@@ -11,7 +11,7 @@ from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel
 
 from altraj.bench.oracle import linearised_fantasy_error
-from altraj.bench.robustness import ORACLE, Task, run_task
+from altraj.bench.robustness import DEFAULT_STRATEGIES, ORACLE, Task, make_tasks, run_task
 from altraj.common.domain import N_Y
 from altraj.orchestrator.config import StudyConfig
 from altraj.orchestrator.core.error_estimate import ErrorEstimate, Linearisation
@@ -71,3 +71,15 @@ def test_oracle_study_adds_one_point_per_iteration_with_its_fantasy_error(
     assert [p["calls"] for p in result["curve"]] == [20, 21, 22]
     assert "fantasy_pct" not in result["curve"][0]
     assert all(np.isfinite(p["fantasy_pct"]) and p["fantasy_pct"] >= 0 for p in result["curve"][1:])
+
+
+def test_make_tasks_runs_held_out_seeds_and_the_oracle_only_when_asked() -> None:
+    tasks = make_tasks(2, 30, [20, 30, 40], ["gp", ORACLE], False, first_seed=10)
+    assert [(t.strategy, t.seed) for t in tasks] == [
+        (ORACLE, 10),
+        (ORACLE, 11),
+        ("gp", 10),
+        ("gp", 11),
+    ]
+    assert all(t.checkpoints == (20, 30) for t in tasks)
+    assert ORACLE not in DEFAULT_STRATEGIES

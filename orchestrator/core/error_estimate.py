@@ -61,8 +61,9 @@ from altraj.orchestrator.core.dynamics import (
     TrimmedDynamics,
 )
 from altraj.orchestrator.core.gp import GPBank, blas_policy
-from altraj.orchestrator.core.integration_error import discretisation_error, rank_one_covariance
+from altraj.orchestrator.core.integration_error import defect_error, rank_one_covariance
 from altraj.orchestrator.core.loo_calibration import PREDICTIVE_CALIBRATIONS
+from altraj.orchestrator.core.rk45 import DenseSolution
 from altraj.orchestrator.core.trajectory import Trajectory
 
 Array = NDArray[np.float64]
@@ -89,7 +90,10 @@ class Linearisation:
     ``t`` (N,) nodes [s], ``states`` (N, 5) and ``z`` (N, 6) there; ``rows`` (2, N, N, 4):
     d q(t_i) / d e_j(t_k) for q in :data:`ESTIMATED` (h [m], Mach [-]) per unit of
     output j (CD, CL, Cm [-], mdot_air [kg/s]); ``values`` (N, 2) h and Mach at the
-    nodes; ``sensitivity`` (N, 5, N, 4) the same for all five states.
+    nodes; ``sensitivity`` (N, 5, N, 4) the same for all five states;
+    ``integration_error`` (N, 2) the trajectory's own discretisation error in h and
+    Mach at the nodes (:func:`~altraj.orchestrator.core.integration_error.defect_error`;
+    None: not estimated).
     """
 
     t: Array
@@ -98,6 +102,7 @@ class Linearisation:
     sensitivity: Array
     rows: Array
     values: Array
+    integration_error: Array | None = None
 
 
 def _nodes(t: Array, spacing: float) -> Array:
@@ -109,15 +114,15 @@ def _nodes(t: Array, spacing: float) -> Array:
     return np.concatenate(pieces)
 
 
-def _hermite(t: Array, x: Array, f: Array, nodes: Array) -> Array:
-    """Cubic Hermite interpolant of states x (N, 5) with derivatives f (N, 5) at t (N,)."""
-    k = np.clip(np.searchsorted(t, nodes, side="right") - 1, 0, len(t) - 2)
-    h = t[k + 1] - t[k]
-    s = ((nodes - t[k]) / h)[:, None]
-    h = h[:, None]
-    h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
-    h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
-    return h00 * x[k] + h10 * h * f[k] + h01 * x[k + 1] + h11 * h * f[k + 1]
+def _hermite(t: Array, x: Array, f: Array) -> DenseSolution:
+    """The cubic Hermite interpolant of states x (N, 5) with derivatives f (N, 5) at
+    t (N,), as a :class:`DenseSolution` (coefficients of s, s^2, s^3 per interval)."""
+    h = np.diff(t)[:, None]
+    rise, f0, f1 = np.diff(x, axis=0), h * f[:-1], h * f[1:]
+    coefficients = np.stack(
+        [f0, 3 * rise - 2 * f0 - f1, -2 * rise + f0 + f1, np.zeros_like(rise)], axis=-1
+    )
+    return DenseSolution(t, x, coefficients)
 
 
 def linearise(
@@ -136,24 +141,29 @@ def linearise(
     if len(t_steps) < 2:
         raise ValueError("a trajectory of one point has no sensitivities")
     nodes = _nodes(t_steps, spacing)
-    if trajectory.dense is not None:
-        x_nodes = trajectory.dense(nodes)
-    else:
+    solution = trajectory.dense
+    if solution is None:
         f_steps = np.array([dynamics.rhs(t, x)[0] for t, x in zip(t_steps, x_steps, strict=True)])
-        x_nodes = _hermite(t_steps, x_steps, f_steps, nodes)
+        solution = _hermite(t_steps, x_steps, f_steps)
+    x_nodes = solution(nodes)
     guess = np.interp(nodes, t_steps, trajectory.z[:, IDX_DELTA])
     z_nodes = dynamics.aero_inputs_rows(nodes, x_nodes, guess)[0]
     dynamics.trim.solve_rows(nodes, z_nodes, DELTA_STEP_DEG)
-    A, B = _jacobians(dynamics, provider, nodes, x_nodes, z_nodes[:, IDX_DELTA], output_scale)
-    S = _propagate(nodes, A, B)
+    delta = z_nodes[:, IDX_DELTA]
+    A, B, f_nodes = _jacobians(dynamics, provider, nodes, x_nodes, delta, output_scale)
+    P, G0, G1 = _propagators(nodes, A, B)
+    S = _propagate(P, G0, G1)
+    e = defect_error(dynamics, provider, solution, nodes, A, f_nodes, delta, P, DELTA_STEP_DEG)
     h = x_nodes[:, IDX_R] - R_EARTH_M
     a = np.array([atmosphere(v)[3] for v in h])
     da_dh = np.array([(atmosphere(v + 1.0)[3] - atmosphere(v - 1.0)[3]) / 2.0 for v in h])
     v = x_nodes[:, IDX_V]
     rows_h = S[:, IDX_R]
-    rows_mach = S[:, IDX_V] / a[:, None, None] - (v * da_dh / a**2)[:, None, None] * rows_h
+    mach_per_v, mach_per_h = 1.0 / a, -v * da_dh / a**2  # dM = dv / a - v a'(h) dh / a^2
+    rows_mach = S[:, IDX_V] * mach_per_v[:, None, None] + mach_per_h[:, None, None] * rows_h
     values = np.column_stack([h, v / a])
-    return Linearisation(nodes, x_nodes, z_nodes, S, np.stack([rows_h, rows_mach]), values)
+    b = np.column_stack([e[:, IDX_R], e[:, IDX_V] * mach_per_v + mach_per_h * e[:, IDX_R]])
+    return Linearisation(nodes, x_nodes, z_nodes, S, np.stack([rows_h, rows_mach]), values, b)
 
 
 def _jacobians(
@@ -163,7 +173,7 @@ def _jacobians(
     x: Array,
     delta: Array,
     output_scale: Array,
-) -> tuple[Array, Array]:
+) -> tuple[Array, Array, Array]:
     """A = df/dx (N, 5, 5) and B = df/dy (N, 5, 4) of the trimmed right-hand side at the
     nodes t (N,), states x (N, 5) and trimmed elevator delta (N,) [deg].
 
@@ -178,7 +188,8 @@ def _jacobians(
     :data:`STATE_STEPS`, :data:`DELTA_STEP_DEG`) with one provider evaluation of all
     7N rows; df~/dy_j by forward differences of the rates alone (they are linear in
     y). The same derivatives as differencing the re-trimmed right-hand side, without
-    re-trimming (and without its trim-tolerance noise)."""
+    re-trimming (and without its trim-tolerance noise). Also returns f (N, 5) itself
+    there (the unperturbed rows)."""
     n = len(t)
     steps = np.concatenate([STATE_STEPS, [DELTA_STEP_DEG]])  # x columns, then delta
     xs = np.repeat(x[None], len(steps) + 1, axis=0)  # (7, N, 5): base, then one per step
@@ -205,18 +216,14 @@ def _jacobians(
         shifted[:, j] += out_steps[j]
         B[:, :, j] = (dynamics.rates_rows(x, base_z, shifted, base_rho) - base_f) / out_steps[j]
     B[:, :, IDX_CM] = -df_ddelta / dg_ddelta[:, None]
-    return A, B
+    return A, B, base_f
 
 
-def _propagate(t: Array, A: Array, B: Array) -> Array:
-    """S (N, 5, N, 4): the variational equation's response at each node to unit output
-    errors at each node (hat functions), one RK4 step per interval (module docstring).
-
-    The RK4 step of the linear equation is linear in the state and in the two hat
-    amplitudes of the interval: S_{i+1} = P_i S_i + G0_i e_i + G1_i e_{i+1}, with P_i
-    (5, 5), G0_i and G1_i (5, 4) the step applied to the identity (all intervals at
-    once, :func:`_rk4_linear`); then one (5, 5) x (5, 4N) product per interval."""
-    n = len(t)
+def _propagators(t: Array, A: Array, B: Array) -> tuple[Array, Array, Array]:
+    """The RK4 step of the linear variational equation on each interval of the nodes t
+    (N,), which is linear in the state and in the two hat amplitudes of the interval:
+    x_{i+1} = P_i x_i + G0_i e_i + G1_i e_{i+1}, P (N-1, 5, 5), G0 and G1 (N-1, 5, 4),
+    the step applied to the identity (all intervals at once, :func:`_rk4_linear`)."""
     h = np.diff(t)[:, None, None]
     A0, A1 = A[:-1], A[1:]
     Am, Bm = 0.5 * (A0 + A1), 0.25 * (B[:-1] + B[1:])  # Bm: mid-interval forcing per hat
@@ -225,6 +232,14 @@ def _propagate(t: Array, A: Array, B: Array) -> Array:
     P = _rk4_linear(h, A0, Am, A1, identity, (zero_a, zero_a, zero_a))
     G0 = _rk4_linear(h, A0, Am, A1, zero_b, (B[:-1], Bm, zero_b))
     G1 = _rk4_linear(h, A0, Am, A1, zero_b, (zero_b, Bm, B[1:]))
+    return P, G0, G1
+
+
+def _propagate(P: Array, G0: Array, G1: Array) -> Array:
+    """S (N, 5, N, 4): the variational equation's response at each node to unit output
+    errors at each node (hat functions), one RK4 step per interval (module docstring,
+    :func:`_propagators`): one (5, 5) x (5, 4N) product per interval."""
+    n = len(P) + 1
     S = np.zeros((n, N_STATE, n, N_Y))
     for i in range(n - 1):
         S[i + 1] = (P[i] @ S[i].reshape(N_STATE, -1)).reshape(N_STATE, n, N_Y)
@@ -354,9 +369,8 @@ def surrogate_error(
     (:mod:`altraj.orchestrator.core.loo_calibration`), and the trajectory's own
     integration error (:mod:`altraj.orchestrator.core.integration_error`)."""
     lin = linearise(config, bank, trajectory, bank.output_scale)
-    b = discretisation_error(config, bank, lin.t, lin.values)
     calibration = PREDICTIVE_CALIBRATIONS.get(config.surrogate.predictive_calibration)()
     with blas_policy():
         covariance = mixture_covariance(bank, mixture, lin.z)
         covariance = calibration.calibrate(bank, mixture, lin.z, covariance)
-        return estimate_error(lin, covariance, b)
+        return estimate_error(lin, covariance, lin.integration_error)

@@ -21,7 +21,7 @@ from altraj.orchestrator.core.gp import (
     N_THETA,
     SIGNAL_VARIANCE_BOUNDS,
     GPBank,
-    _cholesky,
+    cholesky_with_jitter,
     log_marginal_likelihood,
     squared_differences,
 )
@@ -387,7 +387,7 @@ def test_unfitted_bank_refuses_to_predict() -> None:
 def test_cholesky_adds_jitter_to_a_singular_matrix() -> None:
     v = np.random.default_rng(0).normal(size=(5, 2))
     K = v @ v.T  # rank 2
-    L, jitter = _cholesky(K)
+    L, jitter = cholesky_with_jitter(K)
     assert jitter > 0.0
     np.testing.assert_allclose(L @ L.T, K + jitter * np.eye(5), atol=1e-12)
 

@@ -87,7 +87,7 @@ _LOG_2PI = np.log(2.0 * np.pi)
 # --------------------------------------------------------------------------- linear algebra
 
 
-def _cholesky(K: Array) -> tuple[Array, float]:
+def cholesky_with_jitter(K: Array) -> tuple[Array, float]:
     """Lower Cholesky factor of the symmetric (n, n) K, adding jitter on failure.
 
     Returns (L, jitter) with L L^T = K + jitter I; jitter is 0 unless plain
@@ -109,6 +109,28 @@ def _cholesky(K: Array) -> tuple[Array, float]:
     raise np.linalg.LinAlgError(
         f"covariance matrix not positive definite even with jitter {jitter:.3g}"
     )
+
+
+def latent_moments(
+    kernel: StationaryKernel,
+    scale: Array,
+    signal: float,
+    chol: Array,
+    coef: Array,
+    x: Array,
+    u: Array,
+) -> tuple[Array, Array]:
+    """One GP's posterior at unit-cube points u (m, 6) from its training inputs x (n, 6):
+    the mean offset f(u, X) coef (m,) and the latent covariance s2 f(u, u) - V^T V (m, m),
+    V = L^-1 s2 f(X, u), in standardised units (R&W eqs. 2.25, 2.24), with f the kernel
+    profile of the scaled squared distances |scale (a - b)|^2, s2 = ``signal``, L =
+    ``chol`` the lower factor of K + sigma2 I and ``coef`` = y_std s2 K^-1 y (the bank's
+    eq.-7 coefficients). Shared by :meth:`GPBank.predict_output_moments` and the
+    hyperparameter mixture's draws (:mod:`~altraj.orchestrator.core.stacked_gp`)."""
+    us, xs = u * scale, x * scale
+    cross = kernel.profile(cdist(us, xs, "sqeuclidean"))  # (m, n)
+    V = solve_triangular(chol, signal * cross.T, lower=True, check_finite=False)
+    return cross @ coef, signal * kernel.profile(cdist(us, us, "sqeuclidean")) - V.T @ V
 
 
 def _add_to_diagonal(K: Array, value: float) -> Array:
@@ -146,7 +168,7 @@ class _Factor:
 
 def _factor(K: Array, noise: float, y: Array) -> _Factor:
     """Factorise K + noise I (K (n, n) overwritten) and solve for standardised y (n,)."""
-    L, jitter = _cholesky(_add_to_diagonal(K, noise))
+    L, jitter = cholesky_with_jitter(_add_to_diagonal(K, noise))
     alpha = potrs(L, y)
     return _Factor(L, alpha, jitter, _lml(L, alpha, y))
 
@@ -250,7 +272,7 @@ def log_marginal_likelihood(
     f, w = kernel.profile_and_weight(s)
     lower = _add_to_diagonal(signal * f.reshape(n, n), noise).T  # Fortran view of K
     if potrf(lower) != 0:  # not positive definite: start again, with jitter
-        lower, _ = _cholesky(_add_to_diagonal(signal * f.reshape(n, n), noise))
+        lower, _ = cholesky_with_jitter(_add_to_diagonal(signal * f.reshape(n, n), noise))
     alpha = potrs(lower, y)
     lml = _lml(lower, alpha, y)
     potri(lower)  # lower triangle of K^-1 (= upper of the C view); the rest is K or 0
@@ -969,13 +991,11 @@ class GPBank:
     def _output_moments(self, post: _Posterior, u: Array, j: int) -> tuple[Array, Array]:
         """GP j's mean (m,) and latent covariance (m, m) at unit-cube u (m, 6), original
         units, from one cross-kernel (:meth:`predict_output_moments`)."""
-        cross = self._pair_profile(post, u, post.x, j)  # (m, n)
-        mean = post.y_mean[j] + cross @ post.coef[:, j]
-        V = solve_triangular(
-            post.factors[j].chol, post.signal[j] * cross.T, lower=True, check_finite=False
+        chol, coef = post.factors[j].chol, post.coef[:, j]
+        offset, cov = latent_moments(
+            self.kernel, post.scale[j], post.signal[j], chol, coef, post.x, u
         )
-        cov = post.signal[j] * self._pair_profile(post, u, u, j) - V.T @ V
-        return mean, cov * post.y_std[j] ** 2
+        return post.y_mean[j] + offset, cov * post.y_std[j] ** 2
 
     @_blas_policy
     def conditioned_variance(self, z_query: Array, z_extra: Array) -> Array:
@@ -998,7 +1018,7 @@ class GPBank:
                 Ve = self._whitened_cross(post, e, j)
                 C_ee = post.signal[j] * self._pair_profile(post, e, e, j) - Ve.T @ Ve
                 C_qe = post.signal[j] * self._pair_profile(post, q, e, j) - Vq.T @ Ve
-                L_ee, _ = _cholesky(_add_to_diagonal(C_ee, post.noise[j]))
+                L_ee, _ = cholesky_with_jitter(_add_to_diagonal(C_ee, post.noise[j]))
                 G = solve_triangular(L_ee, C_qe.T, lower=True, check_finite=False)
                 var = var - np.einsum("km,km->m", G, G)
             columns.append(var)

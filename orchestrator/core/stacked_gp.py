@@ -19,8 +19,9 @@ L_b L_b^T = K_b, alpha_b = K_b^-1 y,
 
 and at query points u the mean y_mean + y_std s2_b f(u, X) alpha_b and the latent
 covariance y_std^2 (s2_b f(u, u) - V_b^T V_b), V_b = L_b^-1 s2_b f(X, u) (R&W eqs.
-2.25, 2.24). A stack whose stacked factorisation fails is factorised one by one with
-the bank's jitter ladder (:func:`~altraj.orchestrator.core.gp._cholesky`), so a
+2.25, 2.24; the bank's own :func:`~altraj.orchestrator.core.gp.latent_moments`). A
+stack whose stacked factorisation fails is factorised one by one with the bank's
+jitter ladder (:func:`~altraj.orchestrator.core.gp.cholesky_with_jitter`), so a
 vector the bank would factorise with jitter gets the same jitter here. The kernel
 matrix is formed by another rounding path than the bank's (a product with the
 squared differences, as :func:`~altraj.orchestrator.core.gp.log_marginal_likelihood`,
@@ -34,11 +35,15 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg.lapack import dpotrs, dtrtrs
-from scipy.spatial.distance import cdist
+from scipy.linalg.lapack import dpotrs
 
 from altraj.common.domain import N_Z
-from altraj.orchestrator.core.gp import IDX_LOG_NOISE, IDX_LOG_SIGNAL, _cholesky
+from altraj.orchestrator.core.gp import (
+    IDX_LOG_NOISE,
+    IDX_LOG_SIGNAL,
+    cholesky_with_jitter,
+    latent_moments,
+)
 from altraj.orchestrator.core.kernels import StationaryKernel
 
 Array = NDArray[np.float64]
@@ -77,7 +82,7 @@ def factorise(theta: Array, sq_diff: Array, y: Array, kernel: StationaryKernel) 
     try:
         chol, jitter = np.linalg.cholesky(K), np.zeros(b)
     except np.linalg.LinAlgError:  # one of them needs jitter: the bank's ladder, one by one
-        pairs = [_cholesky(k) for k in K]
+        pairs = [cholesky_with_jitter(k) for k in K]
         chol = np.stack([np.tril(L) for L, _ in pairs])
         jitter = np.array([j for _, j in pairs])
     alpha = np.stack([dpotrs(L.T, y, lower=0)[0] for L in chol])  # L.T: LAPACK order
@@ -99,30 +104,16 @@ def mixture_moments(
     """(m, m) sum_b w_b [C_b(u) + (mu_b(u) - centre) (mu_b(u) - centre)^T] over the rows
     b of ``factors`` with ``weights`` (B,) > 0: the mixture covariance about ``centre``
     (m,) at unit-cube points u (m, 6), original units (training inputs x (n, 6), outputs
-    standardised by y_mean and y_std). Module docstring for C_b and mu_b.
-
-    Per weighted draw the cross and self kernels (``cdist``: the m x m profile of one
-    draw stays in cache, where one pass over all draws' did not) and one triangular
-    solve (LAPACK ``trtrs``); the sum over draws of V_b^T V_b and of the mean offsets'
-    outer products as one product each (G^T G of the stacked sqrt(w_b) V_b)."""
-    active = np.flatnonzero(weights > 0.0)
-    m, n = u.shape[0], x.shape[0]
-    latent = np.zeros((m, m))
-    G = np.empty((len(active), n, m))
-    offsets = np.empty((len(active), m))
-    for a, k in enumerate(active):
+    standardised by y_mean and y_std). Each weighted draw's mean and covariance are the
+    bank's own formula (:func:`~altraj.orchestrator.core.gp.latent_moments`) on the
+    stored factor."""
+    total = np.zeros((u.shape[0], u.shape[0]))
+    for k in np.flatnonzero(weights > 0.0):
         theta = factors.theta[k]
         scale = np.sqrt(kernel.distance_factor) * np.exp(-theta[:N_Z])
-        signal = np.exp(theta[IDX_LOG_SIGNAL])
-        us, xs = u * scale, x * scale
-        cross = kernel.profile(cdist(us, xs, "sqeuclidean"))  # (m, n)
-        offsets[a] = y_mean + y_std * signal * (cross @ factors.alpha[k]) - centre
-        G[a], info = dtrtrs(factors.chol[k].T, signal * cross.T, lower=0, trans=1)
-        if info != 0:
-            raise np.linalg.LinAlgError(f"singular factor of draw {k}")
-        latent += (weights[k] * signal) * kernel.profile(cdist(us, us, "sqeuclidean"))
-    root_w = np.sqrt(weights[active])
-    G_flat = (G * root_w[:, None, None]).reshape(-1, m)
-    latent -= G_flat.T @ G_flat
-    weighted = offsets * root_w[:, None]
-    return latent * y_std**2 + weighted.T @ weighted
+        signal = float(np.exp(theta[IDX_LOG_SIGNAL]))
+        coef = (y_std * signal) * factors.alpha[k]
+        offset, latent = latent_moments(kernel, scale, signal, factors.chol[k], coef, x, u)
+        deviation = y_mean + offset - centre
+        total += weights[k] * (latent * y_std**2 + np.outer(deviation, deviation))
+    return total

@@ -114,16 +114,16 @@ def defect_error(
     d[:, 0] = solution_derivative(solution, nodes[:-1]) - f_nodes[:-1]
     d[:, -1] = solution_derivative(solution, nodes[1:]) - f_nodes[1:]
     d[:, 1:-1] = (solution_derivative(solution, s) - f_inner).reshape(len(h), 2, n_state)
+    tau = (1.0 - LOBATTO_POINTS) * h[:, None]  # (N-1, 4) [s] from each point to t_i+1
+    mid = 0.5 * (1.0 + LOBATTO_POINTS)[:, None, None]  # the middle of [s, t_i+1] / h
+    A_mid = (1.0 - mid) * A[:-1, None] + mid * A[1:, None]  # (N-1, 4, 5, 5)
+    once = np.einsum("kgab,kgb->kga", A_mid, d)
+    twice = np.einsum("kgab,kgb->kga", A_mid, once)
+    phi_d = d + tau[..., None] * once + 0.5 * tau[..., None] ** 2 * twice  # Phi(t_i+1, s) d
+    forcing = h[:, None] * np.einsum("g,kga->ka", LOBATTO_WEIGHTS, phi_d)
     e = np.zeros((len(nodes), n_state))
-    for i, width in enumerate(h):
-        forcing = np.zeros(n_state)
-        for g, (point, weight) in enumerate(zip(LOBATTO_POINTS, LOBATTO_WEIGHTS, strict=True)):
-            tau = (1.0 - point) * width
-            mid = 0.5 * (1.0 + point)  # the middle of [s, t_i+1], as a fraction of h
-            A_mid = (1.0 - mid) * A[i] + mid * A[i + 1]
-            step = A_mid @ d[i, g]
-            forcing += weight * (d[i, g] + tau * step + 0.5 * tau**2 * (A_mid @ step))
-        e[i + 1] = P[i] @ e[i] - width * forcing
+    for i in range(len(h)):
+        e[i + 1] = P[i] @ e[i] - forcing[i]
     return e
 
 

@@ -34,7 +34,10 @@ dx(t_i) = S_i e, and with C_j the posterior covariance of output j at the node i
 
     Cov(dq(t_i), dq(t_l)) = sum_j R_q,j[i] C_j R_q,j[l]^T
 
-for q = h (dh = dr) and Mach (dM = dv / a - v a'(h) dh / a^2).
+for q = h (dh = dr) and Mach (dM = dv / a - v a'(h) dh / a^2). The same propagators
+carry the trajectory's own integration error, forced by the defect of its continuous
+solution (:func:`~altraj.orchestrator.core.integration_error.defect_error`), which
+enters the covariance as a rank-one term.
 """
 
 from __future__ import annotations

@@ -163,6 +163,6 @@ def test_bad_requests_are_refused():
     bank, _, _ = conditioned_bank()
     with pytest.raises(ValueError, match="at least one sample"):
         draw_posterior_samples(bank, 0)
-    unknown = KERNELS["rbf"].__class__("rq", 1.0, np.exp, lambda s: (s, s))
+    unknown = KERNELS["rbf"].__class__("rq", 1.0, np.exp, lambda s: (s, s), np.exp)
     with pytest.raises(ValueError, match="no spectral density"):
         spectral_frequencies(unknown, 4, np.random.default_rng(0))

@@ -294,7 +294,8 @@ def test_lease_checks_follow_the_journaled_leases_across_an_orchestrator_restart
                 assert isinstance(c.check("j0", job.lease_id), Cancel)  # a's, not c's
                 assert isinstance(a.check("j1", job.lease_id), Cancel)  # not j1's
                 assert c.send(late).status == "accepted"
-                wait_for(lambda: watched.cancelled, 10, "a's lease revoked")
+                # the watch sets the flag, then calls the cancel hook outside its lock
+                wait_for(lambda: watched.cancelled and cancelled, 10, "a's lease revoked")
                 assert cancelled == ["j0"]
                 assert isinstance(a.check("j0", job.lease_id), Cancel)
                 status = second.snapshot()

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from functools import cached_property
 
 from altraj.common.errors import UserError
 
@@ -34,33 +35,34 @@ def check_name(what: str, name: str) -> str:
 
 @dataclass(frozen=True)
 class StudyKeys:
-    """Every key expression of one study."""
+    """Every key expression of one study. The fixed ones are built once per instance
+    (``cached_property``: the results key is used for every job on both sides)."""
 
     study: str
 
     def __post_init__(self) -> None:
         check_name("study", self.study)
 
-    @property
+    @cached_property
     def root(self) -> str:
         return f"{PREFIX}/{self.study}"
 
-    @property
+    @cached_property
     def jobs(self) -> str:
         """Queryable (orchestrator): workers pull jobs with a get."""
         return f"{self.root}/jobs"
 
-    @property
+    @cached_property
     def results(self) -> str:
         """Queryable (orchestrator): workers submit results with a get, answered by an ack."""
         return f"{self.root}/results"
 
-    @property
+    @cached_property
     def progress(self) -> str:
         """Pub/sub (orchestrator publishes): progress events, loss tolerated."""
         return f"{self.root}/progress"
 
-    @property
+    @cached_property
     def finished(self) -> str:
         """Pub/sub (orchestrator puts, workers subscribe): the study's end, one message.
 
@@ -68,17 +70,17 @@ class StudyKeys:
         progress event (three per job) just to wait for the last one."""
         return f"{self.root}/finished"
 
-    @property
+    @cached_property
     def status(self) -> str:
         """Queryable (orchestrator): the current status snapshot."""
         return f"{self.root}/status"
 
-    @property
+    @cached_property
     def control(self) -> str:
         """Queryable (orchestrator): pause / resume / stop."""
         return f"{self.root}/control"
 
-    @property
+    @cached_property
     def leases(self) -> str:
         """Queryable (orchestrator): a worker checks that its running job's lease is live."""
         return f"{self.root}/leases"
@@ -87,12 +89,12 @@ class StudyKeys:
         """Pub/sub (orchestrator puts, one worker subscribes): its leases revoked."""
         return f"{self.root}/cancel/{check_name('worker', worker_id)}"
 
-    @property
+    @cached_property
     def orchestrator(self) -> str:
         """Liveliness token of the orchestrator serving this study (one at a time)."""
         return f"{self.root}/orchestrator"
 
-    @property
+    @cached_property
     def workers(self) -> str:
         """Liveliness pattern matching every worker token of this study."""
         return f"{self.root}/workers/*"

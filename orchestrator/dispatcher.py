@@ -223,7 +223,6 @@ class Dispatcher:
         on_lease: LeaseFn | None = None,
     ) -> None:
         self.keys = StudyKeys(study)
-        self._results_key = self.keys.results  # the key of every ack (built once)
         self.config = config or DispatcherConfig()
         self._session = session
         self._record = record
@@ -888,7 +887,7 @@ class Dispatcher:
                 reason=verdict.reason,
                 job=next_jobs.get(id(result)),
             )
-            query.reply(self._results_key, ack.encode())
+            query.reply(self.keys.results, ack.encode())
             query.drop()  # at once: the reply's end goes out with it, not in another send
         return True
 

@@ -199,7 +199,6 @@ class Worker:
         self.session = session
         self.options = options
         self.keys = StudyKeys(options.study)
-        self._results_key = self.keys.results  # every result goes there (built once)
         self.worker_id = options.worker_id or default_worker_id()
         self.adapter = adapter
         self.stop = stop
@@ -422,7 +421,7 @@ class Worker:
         backoff = BACKOFF_MIN_S
         while True:
             for reply in self.session.get(
-                self._results_key, payload=payload, timeout=RESULT_TIMEOUT_S
+                self.keys.results, payload=payload, timeout=RESULT_TIMEOUT_S
             ):
                 if reply.ok is None:
                     log.warning(

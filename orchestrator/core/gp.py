@@ -128,10 +128,9 @@ def latent_moments(
     ``chol`` the lower factor of K + sigma2 I and ``coef`` = y_std s2 K^-1 y (the bank's
     eq.-7 coefficients). Shared by :meth:`GPBank.predict_output_moments` and the
     hyperparameter mixture's draws (:mod:`~altraj.orchestrator.core.stacked_gp`)."""
-    us, xs = u * scale, x * scale
-    cross = kernel.profile(cdist(us, xs, "sqeuclidean"))  # (m, n)
+    cross = _gram(u, x, scale, 1.0, kernel)  # (m, n) profile
     V = solve_triangular(chol, signal * cross.T, lower=True, check_finite=False)
-    return cross @ coef, signal * kernel.profile(cdist(us, us, "sqeuclidean")) - V.T @ V
+    return cross @ coef, _gram(u, u, scale, signal, kernel) - V.T @ V
 
 
 def _add_to_diagonal(K: Array, value: float) -> Array:

@@ -55,17 +55,23 @@ def _matern52_profile(s: NDArray[np.float64]) -> NDArray[np.float64]:
     return (1.0 + r + s / 3.0) * np.exp(-r)
 
 
-def _matern52_profile_and_weight(
-    s: NDArray[np.float64],
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """f = (1 + r + s/3) e and w = (1 + r) e / 3 with r = sqrt(s), e = exp(-r), in four
-    arrays and nine passes, each result rounded as the textbook expression rounds it.
-    The fit's inner loop: float64 exp has no SIMD path below AVX-512 in numpy and costs
-    ~10 ns an element, so the passes around it are kept in place."""
+def _matern52_parts(s: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(1 + r, e) with r = sqrt(s), e = exp(-r), two new arrays: the Matern 5/2 profile's
+    and weight's common part. float64 exp has no SIMD path below AVX-512 in numpy and
+    costs ~10 ns an element (the fit's inner loop), so the passes are kept in place."""
     one_plus_r = np.sqrt(s)
     e = np.negative(one_plus_r)
     np.exp(e, out=e)
     one_plus_r += 1.0
+    return one_plus_r, e
+
+
+def _matern52_profile_and_weight(
+    s: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """f = (1 + r + s/3) e and w = (1 + r) e / 3 (:func:`_matern52_parts`), in four arrays
+    and nine passes, each result rounded as the textbook expression rounds it."""
+    one_plus_r, e = _matern52_parts(s)
     w = np.multiply(one_plus_r, e)
     w /= 3.0
     f = np.divide(s, 3.0)
@@ -75,11 +81,8 @@ def _matern52_profile_and_weight(
 
 
 def _matern52_weight(s: NDArray[np.float64]) -> NDArray[np.float64]:
-    """w = (1 + r) exp(-r) / 3, r = sqrt(s), as :func:`_matern52_profile_and_weight`."""
-    one_plus_r = np.sqrt(s)
-    e = np.negative(one_plus_r)
-    np.exp(e, out=e)
-    one_plus_r += 1.0
+    """w = (1 + r) exp(-r) / 3, r = sqrt(s), rounded as :func:`_matern52_profile_and_weight`."""
+    one_plus_r, e = _matern52_parts(s)
     one_plus_r *= e
     one_plus_r /= 3.0
     return one_plus_r

@@ -15,7 +15,6 @@ from altraj.orchestrator.core.aero import FunctionProvider
 from altraj.orchestrator.core.error_estimate import Linearisation, estimate_error, linearise
 from altraj.orchestrator.core.integration_error import (
     rank_one_covariance,
-    solution_derivative,
     with_tolerance,
 )
 from altraj.orchestrator.core.metrics import flight_values
@@ -84,7 +83,7 @@ def test_hermite_fallback_without_dense_output(case):
     assert np.all(_rms(hermite.integration_error - true_error) < 0.1 * _rms(true_error))
 
 
-def test_solution_derivative_matches_central_differences(case):
+def test_dense_solution_derivative_matches_central_differences(case):
     """du/dt of the dense output against central differences of the dense output."""
     _, _, production, _, _ = case
     solution = production.dense
@@ -92,7 +91,7 @@ def test_solution_derivative_matches_central_differences(case):
     step = 1e-4
     fd = (solution(t + step) - solution(t - step)) / (2 * step)
     scale = np.abs(fd).max(axis=0)
-    assert np.allclose(solution_derivative(solution, t), fd, atol=1e-6 * scale)
+    assert np.allclose(solution.derivative(t), fd, atol=1e-6 * scale)
 
 
 def test_rank_one_term_adds_b_squared_to_the_variance():

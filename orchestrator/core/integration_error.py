@@ -74,16 +74,6 @@ def with_tolerance(config: StudyConfig, factor: float) -> StudyConfig:
     return parse_config(data, "tolerance sweep")
 
 
-def solution_derivative(solution: DenseSolution, t: Array) -> Array:
-    """(M, n) du/dt of the continuous ``solution`` at times ``t`` (M,) inside its span:
-    the derivative of each interval's polynomial (:class:`DenseSolution`)."""
-    k = np.clip(np.searchsorted(solution.t, t, side="right") - 1, 0, solution.t.size - 2)
-    width = solution.t[k + 1] - solution.t[k]
-    s = (t - solution.t[k]) / width
-    powers = np.arange(1, 5) * s[:, None] ** np.arange(4)  # d/ds of (s, s^2, s^3, s^4)
-    return np.einsum("mnj,mj->mn", solution.coefficients[k], powers) / width[:, None]
-
-
 def defect_error(
     dynamics: TrimmedDynamics,
     provider: AeroProvider,
@@ -111,9 +101,9 @@ def defect_error(
     f_inner = dynamics.rates_rows(u, z, provider.evaluate(z), rho)
     n_state = f_nodes.shape[1]
     d = np.empty((len(h), len(LOBATTO_POINTS), n_state))
-    d[:, 0] = solution_derivative(solution, nodes[:-1]) - f_nodes[:-1]
-    d[:, -1] = solution_derivative(solution, nodes[1:]) - f_nodes[1:]
-    d[:, 1:-1] = (solution_derivative(solution, s) - f_inner).reshape(len(h), 2, n_state)
+    d[:, 0] = solution.derivative(nodes[:-1]) - f_nodes[:-1]
+    d[:, -1] = solution.derivative(nodes[1:]) - f_nodes[1:]
+    d[:, 1:-1] = (solution.derivative(s) - f_inner).reshape(len(h), 2, n_state)
     tau = (1.0 - LOBATTO_POINTS) * h[:, None]  # (N-1, 4) [s] from each point to t_i+1
     mid = 0.5 * (1.0 + LOBATTO_POINTS)[:, None, None]  # the middle of [s, t_i+1] / h
     A_mid = (1.0 - mid) * A[:-1, None] + mid * A[1:, None]  # (N-1, 4, 5, 5)

@@ -189,12 +189,26 @@ class DenseSolution:
         inside = (t >= self.t[0]) & (t <= self.t[-1])
         out[t < self.t[0]] = self.y[0]
         out[t > self.t[-1]] = self.y[-1]
-        ti = t[inside]
-        k = np.clip(np.searchsorted(self.t, ti, side="right") - 1, 0, self.t.size - 2)
-        s = (ti - self.t[k]) / (self.t[k + 1] - self.t[k])
+        k, s, _ = self._locate(t[inside])
         powers = s[:, None] ** np.arange(1, 5)
         out[inside] = self.y[k] + np.einsum("mnj,mj->mn", self.coefficients[k], powers)
         return out
+
+    def derivative(self, t: ArrayLike) -> NDArray[np.float64]:
+        """dy/dt at the times ``t`` (M,) [s] inside the span -> (M, n): the derivative of
+        each interval's polynomial (two or more nodes)."""
+        k, s, width = self._locate(np.atleast_1d(np.asarray(t, dtype=float)))
+        powers = np.arange(1, 5) * s[:, None] ** np.arange(4)  # d/ds of (s, s^2, s^3, s^4)
+        return np.einsum("mnj,mj->mn", self.coefficients[k], powers) / width[:, None]
+
+    def _locate(
+        self, t: NDArray[np.float64]
+    ) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]:
+        """For times ``t`` (M,) in the span: each one's interval k, its normalised time s
+        in it and the interval's width [s]."""
+        k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.t.size - 2)
+        width = self.t[k + 1] - self.t[k]
+        return k, (t - self.t[k]) / width, width
 
 
 class DormandPrince45:

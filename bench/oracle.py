@@ -43,9 +43,8 @@ from altraj.common.domain import N_Y, N_Z
 from altraj.orchestrator.config import StudyConfig
 from altraj.orchestrator.core.aero import AeroProvider
 from altraj.orchestrator.core.error_estimate import ErrorEstimate
-from altraj.orchestrator.core.infill import DEDUP_TOL, _near
 from altraj.orchestrator.core.metrics import AccuracyMetric, flight_values
-from altraj.orchestrator.core.strategies import InfillContext, InfillStrategy
+from altraj.orchestrator.core.strategies import InfillContext, InfillStrategy, not_repeated
 from altraj.orchestrator.core.trajectory import integrate_trajectory
 from altraj.orchestrator.reference import dense_of
 from altraj.orchestrator.store import TrajectoryArrays
@@ -110,11 +109,6 @@ class OracleInfill(InfillStrategy):
         (``error_pct``): what the pick gives with the hyperparameters fixed, before the
         loop's refit."""
 
-    def _eligible(self, context: InfillContext) -> NDArray[np.bool_]:
-        """Candidates repeating no known point exactly (as goal's)."""
-        known = context.domain.to_unit(context.known)
-        return ~_near(context.domain.to_unit(context.candidates), known, DEDUP_TOL)
-
     def _screened(self, context: InfillContext, index: NDArray[np.intp], y: Array) -> Array:
         """Indices into ``index`` of the :attr:`screen` best by the linearised look-ahead
         (all of them, evenly spaced, when there is no error estimate)."""
@@ -155,7 +149,7 @@ class OracleInfill(InfillStrategy):
             return np.full(N_Y, np.nan)
 
     def select(self, context: InfillContext) -> Array:
-        index = np.flatnonzero(self._eligible(context))
+        index = np.flatnonzero(not_repeated(context))  # as goal's candidates
         if index.size == 0:
             return np.empty((0, N_Z))
         z = context.candidates[index]

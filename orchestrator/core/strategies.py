@@ -160,6 +160,13 @@ class OfflineDesign(InfillStrategy):
         return np.empty((0, N_Z))
 
 
+def not_repeated(context: InfillContext) -> NDArray[np.bool_]:
+    """(m,) which candidates repeat no known or pending point exactly (within
+    :data:`DEDUP_TOL` in the unit cube)."""
+    known = context.domain.to_unit(context.known)
+    return ~_near(context.domain.to_unit(context.candidates), known, DEDUP_TOL)
+
+
 @STRATEGIES.register("goal")
 class GoalInfill(InfillStrategy):
     """Goal-oriented infill (:mod:`altraj.orchestrator.core.goal`): the candidates along
@@ -187,8 +194,7 @@ class GoalInfill(InfillStrategy):
         the radius every candidate was inside it after 16-25 infill points and the
         loop's farthest point chose from then on; without it, 20 seeds, goal needs a
         median 44 / 39 calls to 0.01 % against gp's 47 / 45 (long / example ascent)."""
-        known = context.domain.to_unit(context.known)
-        return ~_near(context.domain.to_unit(context.candidates), known, DEDUP_TOL)
+        return not_repeated(context)
 
     def _noise(self, context: InfillContext) -> Array:
         return context.bank.noise_variance * context.bank.output_scale**2

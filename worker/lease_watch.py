@@ -5,7 +5,10 @@ finished (docs/protocol.md, "Cancelled leases"). A worker learns it two ways:
 
 * at once, from a :class:`~altraj.common.messages.Cancel` put on its cancel key
   ``altraj/<study>/cancel/<worker_id>`` (a put may be lost: the link dropped, the
-  subscription was being re-declared after a router restart);
+  subscription was being re-declared after a router restart); a Cancel for no job
+  being watched is kept (the last :data:`EARLY_CANCELS`), since the orchestrator
+  counts a job running when it sends the lease and its Cancel can arrive before the
+  job's watch begins: that job then starts cancelled and is not computed;
 * within ``check_s`` seconds, robustly, from a lease check: while a job runs, a get
   on ``altraj/<study>/leases`` every ``check_s`` (the first ``check_s`` after the job
   started) asks whether a result under the lease would still be accepted. No answer
@@ -22,6 +25,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -42,6 +46,7 @@ log = logging.getLogger("altraj.worker")
 
 LEASE_CHECK_S = 10.0  # default interval of the lease checks of a running job [s]
 CHECK_TIMEOUT_S = 5.0  # how long one lease check waits for the orchestrator [s]
+EARLY_CANCELS = 8  # cancels of no running job kept for a job whose watch has not begun
 
 
 @dataclass
@@ -93,6 +98,10 @@ class LeaseWatch:
         self._on_cancel = on_cancel
         self._lock = threading.Lock()
         self._current: Watched | None = None
+        # (job id, lease id) of cancels that matched no running job: the orchestrator
+        # counts a job running when it sends the lease, so its Cancel can arrive before
+        # the job's watch begins (the next lease check would come check_s later)
+        self._early: deque[tuple[str, str]] = deque(maxlen=EARLY_CANCELS)
         self._closed = threading.Event()
         self._subscriber = session.declare_subscriber(keys.cancel(worker_id), self._on_put)
         self._thread = threading.Thread(target=self._run, name="altraj-lease-watch", daemon=True)
@@ -104,8 +113,15 @@ class LeaseWatch:
         return _Watching(self, Watched(job, time.monotonic() + self.check_s))
 
     def _set_current(self, watched: Watched | None) -> None:
+        """Watch ``watched`` (None: no job), cancelled at once if its lease's Cancel
+        came before its watch began."""
         with self._lock:
             self._current = watched
+            if watched is not None and (ids := (watched.job.job_id, watched.job.lease_id)) in (
+                self._early
+            ):
+                self._early.remove(ids)
+                watched.cancelled, watched.reason = True, "lease revoked before the job started"
 
     def close(self) -> None:
         """Stop the checks and the subscription."""
@@ -158,14 +174,17 @@ class LeaseWatch:
                 self._revoke(answer)
 
     def _revoke(self, cancel: Cancel) -> None:
-        """Cancel the running job if ``cancel`` names its lease (else it is stale)."""
+        """Cancel the running job if ``cancel`` names its lease; else keep it for a job
+        whose watch has not begun yet (or it is stale: kept, it matches nothing)."""
         with self._lock:
             watched = self._current
-            if (
-                watched is None
-                or watched.cancelled
-                or (watched.job.job_id, watched.job.lease_id) != (cancel.job_id, cancel.lease_id)
+            if watched is None or (watched.job.job_id, watched.job.lease_id) != (
+                cancel.job_id,
+                cancel.lease_id,
             ):
+                self._early.append((cancel.job_id, cancel.lease_id))  # or a stale one
+                return
+            if watched.cancelled:
                 return
             watched.reason = cancel.reason or "lease revoked"
             watched.cancelled = True

@@ -376,6 +376,8 @@ class Worker:
         y, failure, diagnostics = None, None, {}
         try:
             with self._watch.watching(job) as watched:
+                if watched.cancelled:  # its lease was revoked before it started
+                    raise JobCancelled(job.job_id)
                 out = self.adapter.evaluate(np.array(job.z), job_id=job.job_id, attempt=job.attempt)
             values, diagnostics = split_output(out)
             y = tuple(values.tolist())

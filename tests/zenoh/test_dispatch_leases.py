@@ -306,3 +306,37 @@ def test_lease_checks_follow_the_journaled_leases_across_an_orchestrator_restart
         c.close()
         router.close()
     assert [r.job_id for r in journal.recorded] == ["j0"]
+
+
+def test_a_cancel_that_comes_before_its_jobs_watch_begins_still_cancels_it() -> None:
+    """The orchestrator counts a job running when it sends the lease, so the lease's
+    Cancel can reach the worker before the job's watch begins. The watch keeps it: the
+    job is cancelled as its watch begins (the next lease check would come check_s, here
+    60 s, later); a job under another lease is not."""
+    from altraj.worker.lease_watch import LeaseWatch
+
+    endpoint = free_endpoint()
+    router = open_session(router_transport((endpoint,)))
+    a = Worker(endpoint, "a")
+    watch = LeaseWatch(a.session, KEYS, "a", lambda _: None, check_s=60.0)
+    z = (0.5,) * 6
+    early = Job(job_id="j0", z=z, attempt=1, lease_id="L-early", lease_s=60.0)
+    other = Job(job_id="j1", z=z, attempt=1, lease_id="L-other", lease_s=60.0)
+    try:
+        revoke = Cancel(job_id="j0", lease_id="L-early", reason="job j0 already done")
+        deadline = time.monotonic() + 10
+        while not a.cancels:  # until the worker's session has it (the watch's too)
+            router.put(KEYS.cancel("a"), revoke.encode())
+            assert time.monotonic() < deadline, "the cancel never reached the worker"
+            time.sleep(0.1)
+
+        def begins_cancelled(job: Job) -> bool:
+            with watch.watching(job) as watched:
+                return watched.cancelled
+
+        wait_for(lambda: begins_cancelled(early), 10, "the early cancel applied")
+        assert not begins_cancelled(other)
+    finally:
+        watch.close()
+        a.close()
+        router.close()

@@ -77,11 +77,13 @@ def test_stacked_likelihoods_and_moments_equal_the_bank_conditioned_at_each_vect
 
 
 def test_a_vector_that_needs_jitter_gets_the_banks_jitter():
-    """A duplicated training point and a noise far below its bound: K + sigma2 I is
-    singular in floating point, the bank factorises it with jitter, and so does the stack."""
+    """A training point three times and a noise far below its bound: K + sigma2 I is
+    singular in floating point, the bank factorises it with jitter, and so does the stack.
+    (With the point only twice the second copy's pivot is rounding's +-eps, so whether
+    the factorisation fails was a coin flip on the fitted theta: 2 of 4 seeds either way.)"""
     rng = np.random.default_rng(2)
     x, y = training_set(rng, 12)
-    x, y = np.vstack([x, x[:1]]), np.vstack([y, y[:1]])
+    x, y = np.vstack([x, x[:1], x[:1]]), np.vstack([y, y[:1], y[:1]])
     bank = fitted_bank(x, y)
     theta = bank.theta
     theta[:, 7] = np.log(1e-22)  # below eps * |K|

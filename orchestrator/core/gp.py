@@ -47,6 +47,7 @@ the four GPs in threads (``surrogate.fit_threads``, LAPACK without the GIL from
 from __future__ import annotations
 
 import copy
+import math
 import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -157,6 +158,48 @@ def squared_differences(x: Array) -> Array:
     return out
 
 
+@lru_cache(maxsize=2)
+def _upper_layout(n: int) -> tuple[Array, Array, Array]:
+    """The pairs (a, b), a <= b, of n points in row order (that of ``np.triu_indices``),
+    read-only: their positions a n + b in a C-ordered (n, n) matrix (m,), the columns of
+    the pairs (a, a) (n,) and the weights (m,) 1 for those, 2 for the others, so that
+    sum_ab M_ab = weights . M_upper for a symmetric M, m = n (n + 1) / 2."""
+    rows, cols = np.triu_indices(n)
+    flat = rows * n + cols
+    diagonal = np.flatnonzero(rows == cols)
+    weights = np.full(flat.shape[0], 2.0)
+    weights[diagonal] = 1.0
+    for array in (flat, diagonal, weights):
+        array.flags.writeable = False
+    return flat, diagonal, weights
+
+
+@dataclass(frozen=True)
+class UpperPairs:
+    """The squared differences of the pairs (a, b), a <= b, of n unit-cube points: what
+    an LML evaluation needs of the inputs, half of :func:`squared_differences` (K and the
+    gradient's D_i are symmetric, so the kernel is evaluated once per pair).
+
+    ``sq`` (d, m) per-dimension (x_ad - x_bd)^2, m = n (n + 1) / 2, in the order of
+    :func:`_upper_layout`; ``flat``, ``diagonal``, ``weights`` that layout.
+    """
+
+    n: int
+    sq: Array
+    flat: Array
+    diagonal: Array
+    weights: Array
+
+    @classmethod
+    def of(cls, sq_diff: Array | UpperPairs) -> UpperPairs:
+        """From :func:`squared_differences` (d, n * n) of n points (itself if given one)."""
+        if isinstance(sq_diff, UpperPairs):
+            return sq_diff
+        n = math.isqrt(sq_diff.shape[1])
+        flat, diagonal, weights = _upper_layout(n)
+        return cls(n, np.take(sq_diff, flat, axis=1), flat, diagonal, weights)
+
+
 @dataclass(frozen=True)
 class _Factor:
     """One GP factorised on its (standardised) training outputs.
@@ -186,16 +229,6 @@ def _lml(chol: Array, alpha: Array, y: Array) -> float:
     """R&W eq. 2.30 from the factor and weights: -y.alpha/2 - sum log diag L - n log(2 pi)/2."""
     n = y.shape[0]
     return -0.5 * float(y @ alpha) - float(np.log(np.diag(chol)).sum()) - 0.5 * n * _LOG_2PI
-
-
-@lru_cache(maxsize=2)
-def _upper_weights(n: int) -> Array:
-    """(n, n) read-only: 2 above the diagonal, 1 on it, 0 below. For symmetric A and D,
-    sum(U * A * D) = sum(A * D) = tr(A D) reads A's upper triangle only."""
-    weights = np.triu(np.full((n, n), 2.0), 1)
-    weights.flat[:: n + 1] = 1.0
-    weights.flags.writeable = False
-    return weights
 
 
 def _inverse_lower(chol: Array) -> Array:
@@ -339,43 +372,49 @@ def _gradient_at_factor(
 
 
 def log_marginal_likelihood(
-    theta: Array, sq_diff: Array, y: Array, kernel: StationaryKernel
+    theta: Array, sq_diff: Array | UpperPairs, y: Array, kernel: StationaryKernel
 ) -> tuple[float, Array]:
     """Log marginal likelihood of standardised y (n,) and its gradient with respect to theta.
 
     L = -y^T alpha / 2 - sum log diag(chol) - n log(2 pi) / 2 (R&W eq. 2.30) and
     dL/dtheta_i = tr(W dK/dtheta_i) / 2, W = alpha alpha^T - K^-1 (R&W eq. 5.9),
     with dK/dlog l_d = s2 w s_d, dK/dlog s2 = s2 f, dK/dlog sigma2 = sigma2 I.
-    ``sq_diff`` is :func:`squared_differences` of the unit-cube inputs. Equals
+    ``sq_diff`` is :func:`squared_differences` of the unit-cube inputs, or its
+    :class:`UpperPairs` (the optimiser's, built once per fit). Equals
     scikit-learn's ``log_marginal_likelihood(theta', eval_gradient=True)`` of a
     ``ConstantKernel * Matern/RBF + WhiteKernel`` GP with ``normalize_y=True``,
     theta' = (log s2, log l, log sigma2). Raises LinAlgError if K is singular.
 
-    The optimiser's inner loop: K is factorised and inverted in place (K is symmetric
-    to the bit, since sq_diff is, so its C-ordered buffer is also its Fortran-ordered
-    self), the traces tr(K^-1 D) read K^-1's upper triangle with :func:`_upper_weights`
-    (no symmetrised copy), and LAPACK runs without the GIL so that the four GPs can
-    fit in threads.
+    The optimiser's inner loop: W and every D_i are symmetric, so tr(W D_i) =
+    sum_{a <= b} weights_ab W_ab D_iab and the kernel, its weight and W are formed on
+    the m = n (n + 1) / 2 pairs a <= b only. K's pairs are scattered into the upper
+    triangle of a C-ordered buffer, which is the lower triangle of its Fortran view,
+    the only one LAPACK reads: K is factorised and inverted there in place (the other
+    triangle is never written or read), K^-1's pairs are gathered from it, and LAPACK
+    runs without the GIL so that the four GPs can fit in threads.
     """
+    pairs = UpperPairs.of(sq_diff)
     n = y.shape[0]
     signal, noise = np.exp(theta[IDX_LOG_SIGNAL]), np.exp(theta[IDX_LOG_NOISE])
-    s = (kernel.distance_factor * np.exp(-2.0 * theta[:N_Z])) @ sq_diff
-    f, w = kernel.profile_and_weight(s)
-    lower = _add_to_diagonal(signal * f.reshape(n, n), noise).T  # Fortran view of K
+    length_factor = kernel.distance_factor * np.exp(-2.0 * theta[:N_Z])
+    f, w = kernel.profile_and_weight(length_factor @ pairs.sq)
+    buffer = np.empty((n, n))  # C order; its upper triangle is K's lower in Fortran order
+    np.put(buffer, pairs.flat, signal * f)
+    lower = _add_to_diagonal(buffer, noise).T  # Fortran view, lower triangle K
     if potrf(lower) != 0:  # not positive definite: start again, with jitter
-        lower, _ = cholesky_with_jitter(_add_to_diagonal(signal * f.reshape(n, n), noise))
+        np.put(buffer, pairs.flat, signal * f)
+        lower, _ = cholesky_with_jitter(_add_to_diagonal(buffer, noise).T)
     alpha = potrs(lower, y)
     lml = _lml(lower, alpha, y)
-    potri(lower)  # lower triangle of K^-1 (= upper of the C view); the rest is K or 0
-    W = np.outer(alpha, alpha)
-    W -= lower.T * _upper_weights(n)  # sum(W * D) = tr((alpha alpha^T - K^-1) D), D sym.
-    W_flat = W.ravel()
+    potri(lower)  # lower triangle of K^-1: the upper of its C view, where K's pairs were
+    W = np.take(np.outer(alpha, alpha), pairs.flat)
+    W -= np.take(lower.T, pairs.flat)
     grad = np.empty(N_THETA)
-    grad[IDX_LOG_SIGNAL] = 0.5 * signal * float(W_flat @ f)
-    grad[IDX_LOG_NOISE] = 0.5 * noise * float(np.trace(W))
-    W_flat *= w
-    length_factor = 0.5 * signal * kernel.distance_factor * np.exp(-2.0 * theta[:N_Z])
-    grad[:N_Z] = length_factor * (sq_diff @ W_flat)
+    grad[IDX_LOG_NOISE] = 0.5 * noise * float(W[pairs.diagonal].sum())
+    W *= pairs.weights
+    grad[IDX_LOG_SIGNAL] = 0.5 * signal * float(W @ f)
+    W *= w
+    grad[:N_Z] = (0.5 * signal) * length_factor * (pairs.sq @ W)
     return lml, grad
 
 
@@ -461,9 +500,13 @@ class _Objective:
     """
 
     def __init__(
-        self, sq_diff: Array, y: Array, kernel: StationaryKernel, stall: StallRule | None
+        self,
+        sq_diff: Array | UpperPairs,
+        y: Array,
+        kernel: StationaryKernel,
+        stall: StallRule | None,
     ) -> None:
-        self.sq_diff, self.y, self.kernel, self.stall = sq_diff, y, kernel, stall
+        self.sq_diff, self.y, self.kernel, self.stall = UpperPairs.of(sq_diff), y, kernel, stall
         self.evaluations = 0
         self.best_theta: Array | None = None
         self.best_lml = -np.inf
@@ -484,36 +527,98 @@ class _Objective:
             raise _Stalled
         return -lml, -grad
 
+    def in_units_of(self, sigma: float) -> Callable[[Array], tuple[float, Array]]:
+        """This objective as a function of u = theta / sigma (its gradient times sigma)."""
+
+        def scaled(u: Array) -> tuple[float, Array]:
+            value, minus_grad = self(u * sigma)
+            return value, minus_grad * sigma
+
+        return scaled
+
     def _near_best(self, theta: Array) -> bool:
         if self.stall is None or self.best_theta is None:
             return False
         return bool(np.max(np.abs(theta - self.best_theta)) < self.stall.step)
 
 
+WARM_FIRST_STEP = 1e-3
+"""Largest component of the first trial step of a warm-started L-BFGS-B run, and of
+each restart after a stall [log units] (:func:`_maximise_lml`): 10x the stall rule's
+step, below the 1e-3..5e-3 by which 4 new points moved the optimum at n = 150-500. A
+first step beyond the quasi-Newton step costs backtracking evaluations, one short of it
+none (the second iteration's step, scaled by that first pair's curvature, goes the rest
+of the way). Warm refits at 46 -> 50, 96 -> 100, 146 -> 150, 246 -> 250, 296 -> 300,
+396 -> 400, 496 -> 500 points of the bench decision DoE took 52, 50, 43, 12, 24, 25, 18
+evaluations against 65, 63, 56, 21, 47, 36, 29 with L-BFGS-B's own first step (1e-2:
+72, 58, 50, 19, 30, 41, 30), their LMLs within 0.03 nats (the LML's rounding noise
+there: 0.001-0.02 nats); docs/benchmarks.md, "Re-optimisation speed"."""
+
+
+def _first_step_scale(objective: _Objective, x: Array, bounds: Array, step: float) -> float:
+    """A power of two sigma such that L-BFGS-B on u = theta / sigma first tries a step of
+    about ``step`` in theta's largest free component.
+
+    On a problem with bounds on every variable L-BFGS-B's first iteration tries the
+    whole projected steepest-descent step, -g (its Hessian model starts as the identity;
+    Byrd, Lu, Nocedal & Zhu 1995, Sec. 4, and ``lnsrlb`` in scipy's lbfgsb.f). In u the
+    gradient is sigma g and that step is -sigma^2 g in theta, so sigma^2 = step / |g|_inf
+    (g projected: components pushing a parameter on its bound further out do not move).
+    A warm start sits near the optimum, where that step is far too long (|g| ~ 10-30
+    nats per log unit at n = 500 from the gradient's rounding and the components on a
+    bound: its first trial moved theta by up to 3.4 and cost 3-4 backtracking
+    evaluations, and so did each restart after a stall); after that first iteration the
+    quasi-Newton scaling (y^T y / s^T y) makes the run independent of sigma. A power of
+    two keeps u * sigma == theta to the bit, so the point the run starts from is
+    answered from the objective's memory. 1 when the gradient vanishes or is not finite.
+    """
+    _, minus_grad = objective(x)
+    grad = -minus_grad
+    free = ~(((x <= bounds[:, 0]) & (grad < 0)) | ((x >= bounds[:, 1]) & (grad > 0)))
+    largest = float(np.max(np.abs(grad[free]), initial=0.0))
+    if not np.isfinite(largest) or largest == 0.0:
+        return 1.0
+    return float(2.0 ** np.round(0.5 * np.log2(step / largest)))
+
+
 def _maximise_lml(
-    sq_diff: Array,
+    sq_diff: Array | UpperPairs,
     y: Array,
     kernel: StationaryKernel,
     bounds: Array,
     starts: Array,
     options: dict[str, float],
     stall: StallRule | None = STALL_RULE,
+    first_step: float | None = None,
 ) -> tuple[Array, int]:
     """Best theta evaluated over L-BFGS-B runs from each row of ``starts`` (each ending on
     scipy's tests in ``options`` or by ``stall``, see :class:`StallRule`; None: scipy's
     tests only) and the LML evaluation count. The best evaluated point, not scipy's last
     iterate: a line search that fails in rounding noise can end on a worse point than
-    the one it started from.
+    the one it started from. ``first_step`` [log units]: each run (and each restart
+    after a stall) first tries a step of about this size (:func:`_first_step_scale`),
+    for a start near the optimum; None: L-BFGS-B's own first step.
     """
     from scipy.optimize import minimize  # 0.5 s to import; only a re-optimisation needs it
 
     evaluations, best_lml, best_theta = 0, -np.inf, None
+    sq_diff = UpperPairs.of(sq_diff)
     for x0 in starts:
         objective = _Objective(sq_diff, y, kernel, stall)
         x, at_last_stall = x0, -np.inf
         while True:
+            sigma = (
+                1.0 if first_step is None else _first_step_scale(objective, x, bounds, first_step)
+            )
             try:
-                minimize(objective, x, jac=True, method="L-BFGS-B", bounds=bounds, options=options)
+                minimize(
+                    objective.in_units_of(sigma),
+                    x / sigma,
+                    jac=True,
+                    method="L-BFGS-B",
+                    bounds=bounds / sigma,
+                    options=options,
+                )
                 break
             except _Stalled:
                 gain = objective.best_lml - at_last_stall
@@ -763,18 +868,21 @@ class GPBank:
         if warm:
             first = np.clip(self.theta, self.bounds[:, 0], self.bounds[:, 1])
             n_random, options = self.warm_restarts, {"ftol": self.warm_ftol}
+            first_step: float | None = WARM_FIRST_STEP
         else:
             first = np.tile(_initial_theta(self.bounds), (N_Y, 1))
-            n_random, options = self.config.restarts, {}
+            n_random, options, first_step = self.config.restarts, {}, None
         rng = np.random.default_rng((self.seed, self.fit_count))
         random = rng.uniform(self.bounds[:, 0], self.bounds[:, 1], (N_Y, n_random, N_THETA))
         self.fit_count += 1
-        sq_diff = squared_differences(data.x)
+        sq_diff = UpperPairs.of(squared_differences(data.x))
 
         def fit_output(j: int) -> tuple[Array, int, _Factor]:
             starts = np.vstack([first[j], random[j]])
             y_j = data.y_standard[:, j]
-            theta_j, count = _maximise_lml(sq_diff, y_j, self.kernel, self.bounds, starts, options)
+            theta_j, count = _maximise_lml(
+                sq_diff, y_j, self.kernel, self.bounds, starts, options, first_step=first_step
+            )
             return theta_j, count, self._factor_at(data, theta_j, j)
 
         results = self._per_output(fit_output, self._fit_order)

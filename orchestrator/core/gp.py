@@ -59,7 +59,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import solve_triangular
 from scipy.linalg.lapack import dpotrf, dpotrs
-from scipy.spatial.distance import cdist
+from scipy.spatial.distance import cdist, pdist
 from threadpoolctl import ThreadpoolController
 
 from altraj.common.domain import IDX_CM, N_Y, N_Z, Y_NAMES, Z_NAMES, Domain
@@ -304,6 +304,29 @@ def _extend_factor(
 def _gram(a: Array, b: Array, scale: Array, signal: float, kernel: StationaryKernel) -> Array:
     """s2 f(s) between unit-cube rows a (m, 6) and b (k, 6); scale (6,) = sqrt(c) / l."""
     return signal * kernel.profile(cdist(a * scale, b * scale, "sqeuclidean"))
+
+
+@lru_cache(maxsize=2)
+def _strict_upper(n: int) -> Array:
+    """The positions a n + b of the pairs a < b in a C-ordered (n, n) matrix, in
+    ``pdist``'s order (read-only)."""
+    flat, diagonal, _ = _upper_layout(n)
+    strict = np.delete(flat, diagonal)
+    strict.flags.writeable = False
+    return strict
+
+
+def _training_gram(x: Array, scale: Array, signal: float, kernel: StationaryKernel) -> Array:
+    """:func:`_gram` of the rows of x (n, 6) among themselves as a new Fortran-ordered
+    (n, n) array holding it in its lower triangle, zero above: the same K to the bit (the
+    same squared distances, ``pdist`` against ``cdist``, and the same profile; f(0) on the
+    diagonal) with the kernel evaluated on the n (n - 1) / 2 pairs a < b only."""
+    n = x.shape[0]
+    K = np.zeros((n, n), order="F")
+    u = x * scale
+    np.put(K.T, _strict_upper(n), signal * kernel.profile(pdist(u, "sqeuclidean")))
+    K.flat[:: n + 1] = signal * kernel.profile(np.zeros(1))[0]
+    return K
 
 
 GRADIENT_BLOCK = 1 << 18
@@ -991,7 +1014,7 @@ class GPBank:
         """GP j factorised at its hyperparameters theta_j (N_THETA,) on ``data``, with its
         inverse when the bank keeps them."""
         scale = np.sqrt(self.kernel.distance_factor) * np.exp(-theta_j[:N_Z])
-        K = _gram(data.x, data.x, scale, np.exp(theta_j[IDX_LOG_SIGNAL]), self.kernel)
+        K = _training_gram(data.x, scale, np.exp(theta_j[IDX_LOG_SIGNAL]), self.kernel)
         factor = _factor(K, np.exp(theta_j[IDX_LOG_NOISE]), data.y_standard[:, j])
         return self._with_inverse(factor)
 

@@ -153,7 +153,8 @@ def test_the_gradient_policy_keeps_inverses_and_a_resumed_bank_rebuilds_them_bit
     resumed.load_state(state, z[:68], y[:68])
     assert resumed.keeps_inverses
     for a, b in zip(bank._state().factors, resumed._state().factors, strict=True):
-        np.testing.assert_array_equal(a.inverse, b.inverse)
+        # K^-1 (the lower triangle; above it the checks' stored kernel weights)
+        np.testing.assert_array_equal(np.tril(a.inverse), np.tril(b.inverse))
     np.testing.assert_array_equal(bank.projected_gradient(), resumed.projected_gradient())
 
 

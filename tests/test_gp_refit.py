@@ -123,3 +123,32 @@ def test_the_training_gram_is_the_cross_gram_s_lower_triangle_to_the_bit(kernel)
     K = gp._training_gram(x, scale, 2.5, kernel)
     assert K.flags.f_contiguous
     np.testing.assert_array_equal(K, np.tril(gp._gram(x, x, scale, 2.5, kernel)))
+
+
+def test_the_check_from_stored_pair_weights_equals_one_computing_them_to_the_bit(
+    monkeypatch,
+) -> None:
+    """The gradient policy's loop: check, grow by 4 points, check... with the pairs' kernel
+    weights kept between checks in the inverses' spare triangle, against banks grown the
+    same way whose checks compute every weight; then a re-optimisation (theta moves)
+    must not reuse them."""
+    monkeypatch.setattr(gp, "GRADIENT_BLOCK", 256)  # row blocks of 3-4 points: many blocks
+    z, y = training(76, 5)
+    bank = GPBank(DOMAIN, SurrogateConfig(fit_threads=1), seed=0)
+    bank.fit(z[:60], y[:60], warm_start=False)
+    bank.keep_inverses()
+    for n in (64, 68, 72):
+        bank.projected_gradient()
+        bank.update(z[:n], y[:n])
+        grown = GPBank(DOMAIN, SurrogateConfig(fit_threads=1), seed=0)
+        grown.load_state(bank.state_dict(), z[:n], y[:n])  # the same factors, no weights kept
+        assert grown._state().factors[0].weights_kept == 0
+        assert bank._state().factors[0].weights_kept == n - 4
+        np.testing.assert_array_equal(bank.projected_gradient(), grown.projected_gradient())
+        assert bank._state().factors[0].weights_kept == n
+    bank.fit(z, y, warm_start=True)
+    assert all(factor.weights_kept == 0 for factor in bank._state().factors)
+    refitted = GPBank(DOMAIN, SurrogateConfig(fit_threads=1), seed=0)
+    refitted.keep_inverses()
+    refitted.condition(z, y, bank.theta)
+    np.testing.assert_array_equal(bank.projected_gradient(), refitted.projected_gradient())

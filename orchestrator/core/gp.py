@@ -207,8 +207,10 @@ class _Factor:
     ``chol`` (n, n) lower Cholesky factor of K + (sigma2 + jitter) I, ``alpha`` (n,)
     = that matrix's inverse times y, ``log_marginal_likelihood`` R&W eq. 2.30 [nats];
     ``inverse`` (n, n) Fortran-ordered, whose lower triangle is (K + (sigma2 + jitter)
-    I)^-1 (the strict upper one is scratch), when the bank keeps it for the gradient
-    check (:meth:`GPBank.keep_inverses`), else None.
+    I)^-1, when the bank keeps it for the gradient check (:meth:`GPBank.keep_inverses`),
+    else None; its strict upper triangle holds the kernel weights of the pairs among the
+    first ``weights_kept`` points that the gradient check stored there
+    (:func:`_kept_pair_weights`), zero or stale elsewhere.
     """
 
     chol: Array
@@ -216,6 +218,7 @@ class _Factor:
     jitter: float
     log_marginal_likelihood: float
     inverse: Array | None = None
+    weights_kept: int = 0
 
 
 def _factor(K: Array, noise: float, y: Array) -> _Factor:
@@ -297,8 +300,10 @@ def _extend_factor(
     chol[n:, :n] = B
     chol[n:, n:] = C
     alpha, _ = dpotrs(chol, y, lower=1)
-    inverse = None if factor.inverse is None else _extend_inverse(factor.inverse, L, B, C)
-    return _Factor(chol, alpha, factor.jitter, _lml(chol, alpha, y), inverse)
+    if factor.inverse is None:
+        return _Factor(chol, alpha, factor.jitter, _lml(chol, alpha, y))
+    inverse = _extend_inverse(factor.inverse, L, B, C)  # keeps the stored pair weights
+    return _Factor(chol, alpha, factor.jitter, _lml(chol, alpha, y), inverse, factor.weights_kept)
 
 
 def _gram(a: Array, b: Array, scale: Array, signal: float, kernel: StationaryKernel) -> Array:
@@ -353,14 +358,18 @@ def _gradient_at_factor(
       bench DoE, noise on its 1e-10 bound: docs/surrogate.md, "Gradient check").
     * log l_d: D = s2 w S_d with S_d = (x_ad - x_bd)^2 c / l_d^2; W and D are
       symmetric, so the sum runs over the upper triangle (the diagonal once, the rest
-      twice), in row blocks of :data:`GRADIENT_BLOCK` entries whose weights w are
-      computed where they are used (half the kernel evaluations of the full matrix,
-      no (n, n) temporary), with sum_ab M_ab (x_ad - x_bd)^2 = sum_a x_ad^2 (M 1)_a +
-      sum_b x_bd^2 (1^T M)_b - 2 x_d^T M x_d, M = W w, per block.
+      twice), in row blocks of :data:`GRADIENT_BLOCK` entries (no (n, n) temporary),
+      with sum_ab M_ab (x_ad - x_bd)^2 = sum_a x_ad^2 (M 1)_a + sum_b x_bd^2 (1^T M)_b -
+      2 x_d^T M x_d, M = W w, per block. The kernel weights w of the pairs a < b off
+      the blocks' diagonals are kept in the kept inverse's strict upper triangle
+      (:func:`_kept_pair_weights`): between re-optimisations theta is fixed, so a check
+      computes only those of the points added since the last one (half the check's
+      time was the weight's exp at n = 2000).
     """
     signal, noise = np.exp(theta[IDX_LOG_SIGNAL]), np.exp(theta[IDX_LOG_NOISE])
     scale = np.sqrt(kernel.distance_factor) * np.exp(-theta[:N_Z])
-    inverse = _inverse_lower(factor.chol) if factor.inverse is None else factor.inverse
+    kept = factor.inverse is not None
+    inverse = factor.inverse if kept else _inverse_lower(factor.chol)
     upper = inverse.T  # C-ordered view: K^-1 in its upper triangle, rows contiguous
     u, alpha, n = x * scale, factor.alpha, x.shape[0]
     rows = max(1, GRADIENT_BLOCK // n)
@@ -373,9 +382,17 @@ def _gradient_at_factor(
         diagonal = np.triu(block[:, :b])
         diagonal += np.triu(diagonal, 1).T
         W[:, :b] -= diagonal
+        diagonal_weights = kernel.weight(cdist(u[i0:i1], u[i0:i1], "sqeuclidean"))
+        W[:, :b] *= diagonal_weights
+        if kept:  # for later checks, whose blocks (sized by n) may cut elsewhere
+            strict = _strict_upper_pairs(b)
+            inverse[i0:i1, i0:i1][strict] = diagonal_weights[strict]
         W[:, b:] -= block[:, b:]
         W[:, b:] *= 2.0  # the mirror image below the diagonal
-        W *= kernel.weight(cdist(u[i0:i1], u[i0:], "sqeuclidean"))
+        if kept:
+            W[:, b:] *= _kept_pair_weights(inverse, u, i0, i1, factor.weights_kept, kernel)
+        else:
+            W[:, b:] *= kernel.weight(cdist(u[i0:i1], u[i1:], "sqeuclidean"))
         x_rows, x_cols = x[i0:i1], x[i0:]
         pair_sums += (
             W.sum(axis=1) @ (x_rows * x_rows)
@@ -392,6 +409,30 @@ def _gradient_at_factor(
     )
     grad[IDX_LOG_NOISE] = 0.5 * noise * (alpha_sq - trace_inverse)
     return grad
+
+
+@lru_cache(maxsize=4)
+def _strict_upper_pairs(b: int) -> tuple[Array, Array]:
+    """``np.triu_indices(b, 1)``, cached."""
+    return np.triu_indices(b, 1)
+
+
+def _kept_pair_weights(
+    inverse: Array, u: Array, i0: int, i1: int, kept: int, kernel: StationaryKernel
+) -> Array:
+    """The kernel weights w (i1 - i0, n - i1) of the pairs (a, c), a in rows i0:i1 and c
+    in i1:n, of the scaled inputs u (n, 6): a view of ``inverse``'s strict upper triangle
+    (Fortran order, element (a, c), a < c; its lower triangle is K^-1 and untouched),
+    where an earlier check at the same theta stored the weights of every pair a < c <
+    ``kept`` (:class:`_Factor`: ``weights_kept``; those inside its blocks' diagonal
+    parts too, since the blocks' size depends on n); those of the other columns are
+    computed and stored here. The same values to the bit as computing them all
+    (``cdist`` and the weight are elementwise in the pairs)."""
+    kept_weights = inverse[i0:i1, i1:]
+    start = max(kept, i1)
+    if start < u.shape[0]:
+        kept_weights[:, start - i1 :] = kernel.weight(cdist(u[i0:i1], u[start:], "sqeuclidean"))
+    return kept_weights
 
 
 def log_marginal_likelihood(
@@ -1070,7 +1111,10 @@ class GPBank:
         (one evaluation, no optimisation; O(n^2) with kept inverses, :meth:`keep_inverses`,
         else one O(n^3) ``dpotri`` per GP), with the components that push a parameter
         sitting on its bound further out set to zero (the L-BFGS-B projected gradient):
-        zero at a converged fit, growing as new points pull the optimum away."""
+        zero at a converged fit, growing as new points pull the optimum away. With kept
+        inverses the pairs' kernel weights stay stored for the next check
+        (:func:`_kept_pair_weights`): the bank's factors record how many points they
+        cover, the results are unchanged to the bit."""
         post = self._state()
         grad = np.array(
             self._per_output(
@@ -1079,6 +1123,12 @@ class GPBank:
                 )
             )
         )
+        n = post.x.shape[0]
+        stored = tuple(
+            factor if factor.inverse is None else replace(factor, weights_kept=n)
+            for factor in post.factors
+        )
+        self._post = replace(post, factors=stored)
         at_lower = post.theta <= self.bounds[:, 0] + 1e-8
         at_upper = post.theta >= self.bounds[:, 1] - 1e-8
         grad[(at_lower & (grad < 0)) | (at_upper & (grad > 0))] = 0.0

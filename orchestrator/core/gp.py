@@ -384,7 +384,7 @@ def _gradient_at_factor(
         W[:, :b] -= diagonal
         diagonal_weights = kernel.weight(cdist(u[i0:i1], u[i0:i1], "sqeuclidean"))
         W[:, :b] *= diagonal_weights
-        if kept:  # for later checks, whose blocks (sized by n) may cut elsewhere
+        if kept and i1 > factor.weights_kept:  # for later checks, whose blocks may cut elsewhere
             strict = _strict_upper_pairs(b)
             inverse[i0:i1, i0:i1][strict] = diagonal_weights[strict]
         W[:, b:] -= block[:, b:]

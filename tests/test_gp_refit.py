@@ -114,15 +114,14 @@ def test_a_cold_fit_keeps_lbfgsb_s_own_first_step(monkeypatch) -> None:
 
 
 @pytest.mark.parametrize("kernel", [MATERN52, RBF])
-def test_the_training_gram_is_the_cross_gram_s_lower_triangle_to_the_bit(kernel) -> None:
+def test_the_training_gram_is_the_cross_gram_to_the_bit(kernel) -> None:
     """The factor a fit or a conditioning installs is that of _gram(x, x), to the bit,
     with the kernel evaluated on half the pairs."""
     rng = np.random.default_rng(4)
     x = rng.uniform(size=(57, 6))
     scale = rng.uniform(0.5, 4.0, 6)
     K = gp._training_gram(x, scale, 2.5, kernel)
-    assert K.flags.f_contiguous
-    np.testing.assert_array_equal(K, np.tril(gp._gram(x, x, scale, 2.5, kernel)))
+    np.testing.assert_array_equal(K, gp._gram(x, x, scale, 2.5, kernel))
 
 
 def test_the_check_from_stored_pair_weights_equals_one_computing_them_to_the_bit(

@@ -59,7 +59,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import solve_triangular
 from scipy.linalg.lapack import dpotrf, dpotrs
-from scipy.spatial.distance import cdist, pdist
+from scipy.spatial.distance import cdist, pdist, squareform
 from threadpoolctl import ThreadpoolController
 
 from altraj.common.domain import IDX_CM, N_Y, N_Z, Y_NAMES, Z_NAMES, Domain
@@ -311,25 +311,13 @@ def _gram(a: Array, b: Array, scale: Array, signal: float, kernel: StationaryKer
     return signal * kernel.profile(cdist(a * scale, b * scale, "sqeuclidean"))
 
 
-@lru_cache(maxsize=2)
-def _strict_upper(n: int) -> Array:
-    """The positions a n + b of the pairs a < b in a C-ordered (n, n) matrix, in
-    ``pdist``'s order (read-only)."""
-    flat, diagonal, _ = _upper_layout(n)
-    strict = np.delete(flat, diagonal)
-    strict.flags.writeable = False
-    return strict
-
-
 def _training_gram(x: Array, scale: Array, signal: float, kernel: StationaryKernel) -> Array:
-    """:func:`_gram` of the rows of x (n, 6) among themselves as a new Fortran-ordered
-    (n, n) array holding it in its lower triangle, zero above: the same K to the bit (the
+    """:func:`_gram` of the rows of x (n, 6) among themselves, the same K to the bit (the
     same squared distances, ``pdist`` against ``cdist``, and the same profile; f(0) on the
-    diagonal) with the kernel evaluated on the n (n - 1) / 2 pairs a < b only."""
+    diagonal), with the kernel evaluated on the n (n - 1) / 2 pairs a < b only and
+    mirrored by ``squareform``."""
     n = x.shape[0]
-    K = np.zeros((n, n), order="F")
-    u = x * scale
-    np.put(K.T, _strict_upper(n), signal * kernel.profile(pdist(u, "sqeuclidean")))
+    K = squareform(signal * kernel.profile(pdist(x * scale, "sqeuclidean")))
     K.flat[:: n + 1] = signal * kernel.profile(np.zeros(1))[0]
     return K
 

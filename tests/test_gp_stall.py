@@ -111,7 +111,8 @@ def test_the_fit_returns_the_best_theta_it_evaluated(
     np.testing.assert_array_equal(theta, best_theta)
 
 
-def test_a_concurrent_fit_equals_the_serial_one_to_the_bit() -> None:
+def test_a_concurrent_fit_equals_the_serial_one_to_the_bit(monkeypatch) -> None:
+    monkeypatch.setattr(gp, "THREADED_FIT_POINTS", 0)  # threads at this n too
     rng = np.random.default_rng(5)
     u = rng.uniform(size=(45, 6))
     z = DOMAIN.from_unit(u)

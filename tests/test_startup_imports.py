@@ -10,7 +10,19 @@ from pathlib import Path
 
 from altraj.orchestrator import provenance
 
-NOT_FOR_A_LOCAL_STUDY = ("zenoh", "matplotlib", "sklearn", "pandas", "altraj.bench")
+NOT_FOR_A_LOCAL_STUDY = (
+    "zenoh",
+    "matplotlib",
+    "sklearn",
+    "pandas",
+    "altraj.bench",
+    # the rest of scipy.optimize and scipy.spatial (orchestrator/core/scipy_lean.py)
+    "scipy.optimize._linprog",
+    "scipy.optimize._shgo",
+    "scipy.spatial.distance",
+    "scipy.spatial.transform",
+    "scipy.special",
+)
 
 
 def _python(code: str, cwd: Path | None = None) -> str:

@@ -58,13 +58,13 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import solve_triangular
 from scipy.linalg.lapack import dpotrf, dpotrs
-from scipy.spatial.distance import cdist
 from threadpoolctl import ThreadpoolController
 
 from altraj.common.domain import IDX_CM, N_Y, N_Z, Y_NAMES, Z_NAMES, Domain
 from altraj.orchestrator.config import SurrogateConfig
 from altraj.orchestrator.core.kernels import KERNELS, StationaryKernel
 from altraj.orchestrator.core.lapack import potrf, potri, potrs, syrk_lower
+from altraj.orchestrator.core.scipy_lean import scipy_optimize, sqeuclidean
 
 Array = NDArray[np.float64]
 
@@ -270,7 +270,7 @@ def _extend_factor(
 
 def _gram(a: Array, b: Array, scale: Array, signal: float, kernel: StationaryKernel) -> Array:
     """s2 f(s) between unit-cube rows a (m, 6) and b (k, 6); scale (6,) = sqrt(c) / l."""
-    return signal * kernel.profile(cdist(a * scale, b * scale, "sqeuclidean"))
+    return signal * kernel.profile(sqeuclidean(a * scale, b * scale))
 
 
 GRADIENT_BLOCK = 1 << 18
@@ -319,7 +319,7 @@ def _gradient_at_factor(
         W[:, :b] -= diagonal
         W[:, b:] -= block[:, b:]
         W[:, b:] *= 2.0  # the mirror image below the diagonal
-        W *= kernel.weight(cdist(u[i0:i1], u[i0:], "sqeuclidean"))
+        W *= kernel.weight(sqeuclidean(u[i0:i1], u[i0:]))
         x_rows, x_cols = x[i0:i1], x[i0:]
         pair_sums += (
             W.sum(axis=1) @ (x_rows * x_rows)
@@ -505,8 +505,7 @@ def _maximise_lml(
     iterate: a line search that fails in rounding noise can end on a worse point than
     the one it started from.
     """
-    from scipy.optimize import minimize  # 0.5 s to import; only a re-optimisation needs it
-
+    minimize = scipy_optimize("minimize", "_minimize")  # not the rest of scipy.optimize
     evaluations, best_lml, best_theta = 0, -np.inf, None
     for x0 in starts:
         objective = _Objective(sq_diff, y, kernel, stall)
@@ -554,6 +553,14 @@ BLAS_THREADS = 1
 sizes of a study (n up to a few thousand, a few dozen query points) one thread is
 faster on a shared 2-core machine: predict_variance took 9.7-10.4 ms per call with
 OpenBLAS's two threads vs 2.8-3.0 ms with one under contention (issue 15)."""
+
+THREADED_FIT_POINTS = 100
+"""Training points from which :meth:`GPBank.fit` runs the four fits in threads. Below,
+a likelihood evaluation is a few dozen GIL-holding numpy calls on small arrays, and two
+threads only contend for the GIL: cold fits of the example ascent's DoE took 0.17-0.26 s
+serial vs 0.28 s in 2 threads at n = 20, 0.31 vs 0.49-0.52 s at 40, 0.40-0.53 vs
+0.53-0.55 s at 80, and 0.99-1.03 vs 0.82 s at 150 (wall, bit-identical thetas; 2026-12-21
+20:14 UTC, load 1.9; the first fit of ``altraj study`` is at n = 20, issue 15)."""
 
 _Method = TypeVar("_Method", bound=Callable[..., Any])
 _T = TypeVar("_T")
@@ -777,7 +784,8 @@ class GPBank:
             theta_j, count = _maximise_lml(sq_diff, y_j, self.kernel, self.bounds, starts, options)
             return theta_j, count, self._factor_at(data, theta_j, j)
 
-        results = self._per_output(fit_output, self._fit_order)
+        threaded = data.z.shape[0] >= THREADED_FIT_POINTS
+        results = self._per_output(fit_output, self._fit_order, threaded)
         counts = [count for _, count, _ in results]
         # longest first (the last fit's counts predict the next's): with 2 threads and
         # counts 11, 5, 6, 7 the wall time is that of 16 evaluations instead of 18
@@ -922,11 +930,13 @@ class GPBank:
             for j, name in enumerate(Y_NAMES)
         )
 
-    def _per_output(self, work: Callable[[int], _T], order: Sequence[int] = range(N_Y)) -> list[_T]:
+    def _per_output(
+        self, work: Callable[[int], _T], order: Sequence[int] = range(N_Y), threaded: bool = True
+    ) -> list[_T]:
         """``work(j)`` for the four outputs j (results in output order), in
-        :attr:`threads` threads when more than one (LAPACK runs without the GIL, so the
-        outputs overlap on the CPUs), started in ``order``."""
-        if self.threads > 1:
+        :attr:`threads` threads when more than one and ``threaded`` (LAPACK runs without
+        the GIL, so the outputs overlap on the CPUs), started in ``order``."""
+        if self.threads > 1 and threaded:
             with ThreadPoolExecutor(self.threads) as pool:
                 futures = {j: pool.submit(work, j) for j in order}
                 return [futures[j].result() for j in range(N_Y)]
@@ -1053,7 +1063,7 @@ class GPBank:
     def _pair_profile(self, post: _Posterior, a: Array, b: Array, j: int) -> Array:
         """Kernel profile f of GP j between unit-cube points a (m, 6) and b (k, 6): (m, k)."""
         scale = post.scale[j]
-        return self.kernel.profile(cdist(a * scale, b * scale, "sqeuclidean"))
+        return self.kernel.profile(sqeuclidean(a * scale, b * scale))
 
     @_blas_policy
     def predict_mean(self, z: Array) -> Array:

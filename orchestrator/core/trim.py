@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from altraj.common.domain import IDX_ALPHA, IDX_CM, IDX_DELTA, IDX_H, IDX_MACH
 from altraj.orchestrator.core.aero import AeroProvider
+from altraj.orchestrator.core.scipy_lean import scipy_optimize
 
 WARM_EVALUATIONS = 5
 """Secant evaluations tried from the warm start before falling back on Brent's method."""
@@ -226,8 +227,7 @@ class ElevatorTrim:
             bracket = ev.bracket(near)
             if bracket is None:
                 raise TrimError(t, ev.z[0], (self.lo, self.hi), cm_ends)
-        from scipy.optimize import brentq  # ~0.4 s to import: only when the safeguard runs
-
+        brentq = scipy_optimize("brentq", "_zeros_py")  # not the rest of scipy.optimize
         root = float(brentq(ev.pitching_moment, *bracket, xtol=self.tol))
         slope = ev.slope_near(root)
         return root, (slope if _usable(slope) else state.slope_per_deg)

@@ -29,7 +29,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -52,7 +52,6 @@ from altraj.orchestrator.core.calibration import (
 )
 from altraj.orchestrator.core.doe import adapted_lhs
 from altraj.orchestrator.core.dynamics import TrimmedDynamics
-from altraj.orchestrator.core.error_estimate import ErrorEstimate, surrogate_error
 from altraj.orchestrator.core.failures import avoid_mask
 from altraj.orchestrator.core.gp import GPBank
 from altraj.orchestrator.core.infill import (
@@ -86,6 +85,9 @@ from altraj.orchestrator.store import (
     StudyStore,
     TrajectoryArrays,
 )
+
+if TYPE_CHECKING:  # imported where a study estimates its error (not the default)
+    from altraj.orchestrator.core.error_estimate import ErrorEstimate
 
 GRID_POINTS = 201  # common time grid of the stagnation rule
 GROUP_COMMIT_S = 0.05  # sync collection: results back within this share one fsync [s]
@@ -611,6 +613,8 @@ class Study:
         self.error = None
         if not self._needs_error_estimate() or len(traj.t) < 2:
             return
+        from altraj.orchestrator.core.error_estimate import surrogate_error
+
         start = time.perf_counter()
         self.error = surrogate_error(self.config, self.bank, traj, self._mixture)
         pct = self.error.mean_error_pct(self.config.stop.error_confidence)  # cached

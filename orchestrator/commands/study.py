@@ -154,17 +154,16 @@ def run(args: argparse.Namespace) -> int:
     adapter = None if builtin and not spec.options else spec.build()
     function = exact_model(config).evaluate_point if adapter is None else adapter
     try:
+        identity = spec.identity  # looks the adapter's version up: once, not per user
         if not args.resume and args.out:  # only now: a failed start leaves no empty store
             store = StudyStore.create(writable_store(args.out, args.force), new_record(config))
         study = Study(
             config,
-            LocalEvaluator(
-                function, max_attempts=config.failures.max_attempts, adapter=spec.identity
-            ),
+            LocalEvaluator(function, max_attempts=config.failures.max_attempts, adapter=identity),
             store=store,
             reference=reference,
             on_progress=None if args.quiet else progress_printer,
-            adapter=spec.identity,
+            adapter=identity,
         )
         summary = study.run()
     finally:

@@ -30,11 +30,15 @@ first, through their covariance with the nodes and candidates.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from numpy.typing import NDArray
 
 from altraj.common.domain import N_Y
-from altraj.orchestrator.core.error_estimate import ErrorEstimate
+
+if TYPE_CHECKING:  # error_estimate (and its LOO calibration) is imported when estimated
+    from altraj.orchestrator.core.error_estimate import ErrorEstimate
 
 Array = NDArray[np.float64]
 

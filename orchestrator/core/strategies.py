@@ -29,7 +29,6 @@ from numpy.typing import NDArray
 from altraj.common.domain import N_Z, Domain
 from altraj.orchestrator.config import StudyConfig
 from altraj.orchestrator.core.calibration import mixture_covariance
-from altraj.orchestrator.core.error_estimate import ErrorEstimate
 from altraj.orchestrator.core.goal import MAX_POINTS, MIN_SHARE, condition_on, goal_selection
 from altraj.orchestrator.core.infill import (
     DEDUP_TOL,
@@ -42,6 +41,7 @@ from altraj.orchestrator.core.infill import (
 from altraj.orchestrator.core.registry import Registry
 
 if TYPE_CHECKING:
+    from altraj.orchestrator.core.error_estimate import ErrorEstimate
     from altraj.orchestrator.core.gp import GPBank
 
 Array = NDArray[np.float64]

@@ -204,7 +204,8 @@ class SurrogateConfig(_Section):
         0,
         ge=0,
         description="threads fitting the four GPs' hyperparameters concurrently (one BLAS "
-        "thread each; the fit is the same whatever the count); 0: one per usable CPU, at most 4",
+        "thread each; the fit is the same whatever the count); 0: one per usable CPU, at most 4; "
+        "fewer than 100 training points are fitted serially (faster there)",
     )
     hyperparameter_draws: int = Field(
         32,

@@ -66,3 +66,19 @@ def test_versions_from_dist_info_names_match_importlib_metadata():
 def test_a_prefetched_git_lookup_is_the_one_asked_for():
     provenance.prefetch()
     assert provenance.git_commit() == provenance._git_commit()
+
+
+def test_study_help_imports_neither_the_loop_nor_the_config_models():
+    """``altraj study --help`` (and a bad argument) needs the parser only: not scipy and
+    h5py (the loop) nor the config's pydantic models (~0.1 s to build)."""
+    code = (
+        "import sys\n"
+        "from altraj.orchestrator.cli import main\n"
+        "try:\n"
+        "    main(['study', '--help'])\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "heavy = ('altraj.orchestrator.config', 'altraj.orchestrator.study', 'scipy', 'h5py')\n"
+        "print([m for m in heavy if m in sys.modules])\n"
+    )
+    assert _python(code) == "[]"

@@ -20,10 +20,11 @@ from altraj.orchestrator.commands.output import (
     announced_reference,
     print_summary,
 )
-from altraj.orchestrator.config import StudyConfig, parse_config
 from altraj.worker.adapters.spec import add_adapter_arguments, spec_from_args
 
-if TYPE_CHECKING:  # the loop imports scipy (~0.5 s): not for --help or a bad argument
+if TYPE_CHECKING:  # the loop imports scipy (~0.5 s), the config builds its pydantic
+    # models (~0.1 s): neither for --help or a bad argument
+    from altraj.orchestrator.config import StudyConfig
     from altraj.orchestrator.study import StudySummary
 
 
@@ -58,6 +59,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def apply_overrides(config: StudyConfig, args: argparse.Namespace) -> StudyConfig:
     """The config with the command-line overrides of :func:`add_study_overrides`,
     validated like the file."""
+    from altraj.orchestrator.config import parse_config
+
     data = config.model_dump(mode="json")
     for option, (section, key) in {
         "strategy": ("infill", "strategy"),
@@ -75,6 +78,8 @@ def resumed_config(args: argparse.Namespace, config_json: str, source: str) -> S
     """A resumed study's stored config with the command-line overrides (e.g. a larger
     ``--budget`` to extend a study that stopped on its budget); ``--config`` and
     ``--scenario`` are refused."""
+    from altraj.orchestrator.config import parse_config
+
     if args.config or getattr(args, "scenario", None):
         raise UserError(
             "--config/--scenario cannot be combined with --resume: a study keeps its config"

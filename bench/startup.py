@@ -28,7 +28,17 @@ from altraj.common.errors import UserError
 from altraj.common.processes import python_command
 
 FIRST_ROW = re.compile(rb"^\s*0\s+\[")  # iteration 0 of the progress table
-HEAVY = ("numpy", "scipy.linalg", "scipy.optimize", "pydantic", "h5py", "zenoh", "matplotlib")
+HEAVY = (
+    "numpy",
+    "scipy.linalg",
+    "scipy.optimize",
+    "scipy.spatial",
+    "scipy.special",
+    "pydantic",
+    "h5py",
+    "zenoh",
+    "matplotlib",
+)
 TIMEOUT_S = 300.0
 IMPORT_LOOP = (
     "import time; t = time.perf_counter(); import altraj.orchestrator.study; "

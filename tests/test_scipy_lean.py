@@ -107,3 +107,19 @@ def test_the_four_fits_run_in_threads_only_from_threaded_fit_points(
     bank = gp.GPBank(domain, SurrogateConfig(restarts=0, fit_threads=2), seed=1)
     bank.fit(domain.from_unit(u), np.column_stack([u[:, 0], u[:, 1] ** 2, u[:, 2], u[:, 3]]))
     assert pools == ([2] if threaded else [])
+
+
+def test_numpys_tools_copied_by_scipy_are_imported_at_their_first_use_only() -> None:
+    code = (
+        "import sys\n"
+        "import altraj.orchestrator.study\n"
+        "from altraj.orchestrator.core.scipy_lean import NUMPY_TOOLS\n"
+        "import numpy as np, scipy.linalg\n"
+        "kinds = {n: type(sys.modules[f'numpy.{n}']).__name__ for n in NUMPY_TOOLS}\n"
+        "lazy = {'f2py', 'testing'} <= {n for n, kind in kinds.items() if kind == '_LazyModule'}\n"
+        "heavy = [m for m in ('numpy.f2py.crackfortran', 'unittest') if m in sys.modules]\n"
+        "from numpy.testing import assert_array_equal\n"
+        "assert_array_equal(np.polynomial.Polynomial([1, 2])(np.arange(2.0)), [1.0, 3.0])\n"
+        "print(lazy, heavy, callable(np.f2py.run_main))\n"
+    )
+    assert _fresh(code) == "True [] True"

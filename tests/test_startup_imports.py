@@ -22,6 +22,9 @@ NOT_FOR_A_LOCAL_STUDY = (
     "scipy.spatial.distance",
     "scipy.spatial.transform",
     "scipy.special",
+    # numpy's tools that scipy's array-API layer imported (core/scipy_lean.py)
+    "numpy.f2py.crackfortran",
+    "unittest",
 )
 
 

@@ -35,8 +35,40 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+NUMPY_TOOLS = ("f2py", "testing", "polynomial", "ctypeslib", "rec", "char", "strings")
+"""numpy submodules that ``import numpy`` leaves to their first use, but that scipy's
+array-API layer imports all the same at scipy's first import: it copies numpy's
+namespace (``scipy._lib.array_api_compat.numpy``: ``from numpy import *`` and
+``hasattr`` on every name of ``dir(numpy)``, numpy's lazy ``__getattr__`` then importing
+each). f2py (its Fortran-parsing regular expressions), the test tools (unittest) and the
+others: 0.10-0.14 s of CPU of ``import scipy.linalg`` (0.26-0.30 s -> 0.14-0.16 s with
+these and ``numpy.ma``, 2026-12-21 20:37 UTC, load 10); none is used by a study
+(``numpy.ma`` is: scipy.linalg's argument checks ask ``np.ma.isMaskedArray``)."""
+
 _lock = threading.RLock()  # the four fits run in threads
 _deferred: set[str] = set()  # packages whose __init__ has not run yet
+
+
+def defer_numpy_tools() -> None:
+    """Put those of :data:`NUMPY_TOOLS` not imported yet in ``sys.modules`` (and on
+    ``numpy``) as lazy modules (:class:`importlib.util.LazyLoader`): each is executed at
+    its first attribute access, as it would be imported at its first use, and copying
+    the module object (what scipy does) does not execute it. Call before scipy is first
+    imported (``altraj.orchestrator.core`` does, before any of its modules imports scipy)."""
+    with _lock:
+        for name in NUMPY_TOOLS:
+            full = f"numpy.{name}"
+            if full in sys.modules or name in vars(np):
+                continue
+            spec = importlib.util.find_spec(full)
+            if spec is None or spec.loader is None:
+                continue
+            loader = importlib.util.LazyLoader(spec.loader)
+            spec.loader = loader
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[full] = module
+            loader.exec_module(module)
+            setattr(np, name, module)  # as the import system binds a submodule
 
 
 def submodule(package: str, name: str) -> ModuleType:

@@ -1,4 +1,5 @@
-"""The scipy functions of the first iteration, without the rest of their packages.
+"""scipy at start-up: the functions of the first iteration without the rest of their
+packages, and without numpy's tools that scipy's first import would import.
 
 ``scipy.optimize``'s ``__init__`` imports every solver it offers (linprog with HiGHS,
 shgo with ``scipy.spatial``, differential evolution, ...) and ``scipy.spatial``'s its
@@ -19,6 +20,8 @@ public attribute the package does not have yet is asked for (a PEP 562
 ``__getattr__``; private names are the submodules the import system probes for):
 ``from scipy.optimize import root`` or ``scipy.spatial.KDTree`` anywhere later
 completes the package, whose ``__init__`` reuses the submodules already imported.
+
+:func:`defer_numpy_tools` leaves :data:`NUMPY_TOOLS` to their first use.
 """
 
 from __future__ import annotations
@@ -116,7 +119,11 @@ def complete(package: str) -> None:
         module = sys.modules[package]
         del module.__getattr__
         assert module.__spec__ is not None and module.__spec__.loader is not None
-        module.__spec__.loader.exec_module(module)
+        try:
+            module.__spec__.loader.exec_module(module)
+        except BaseException:
+            del sys.modules[package]  # as the import system drops a module that failed
+            raise
 
 
 @cache

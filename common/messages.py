@@ -9,7 +9,8 @@ meanings and units are documented in docs/protocol.md.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import json
+from collections.abc import Callable, Mapping, Sequence
 from functools import cache
 from typing import Annotated, Any, Literal, TypeVar, Union
 
@@ -255,6 +256,96 @@ def check_job_input(job_id: str, z: Any) -> tuple[float, ...]:
     floats) are valid there; else a ``ValidationError`` (a ``ValueError``). The same
     checks as building a ``Job`` (its ``Name`` and ``Z6`` fields), without the rest."""
     return _JOB_INPUT.validate_python((job_id, z))[1]
+
+
+# -- direct writers of the three per-job messages -------------------------------------
+# A job costs the dispatcher a Job and an Ack and the worker a Result. Building the
+# pydantic model only to serialise it costs several times the JSON itself, and far
+# more between two Zenoh sends, when the validators' code and data are out of the CPU
+# caches (measured in docs/benchmarks.md, "Dispatch (issue 15, 2026-12-21 evening)").
+# These write the same JSON document straight from values that are valid by
+# construction: Names checked where they entered (``check_job_input``, the decoded
+# Job or Result, ``check_name``), so their characters need no escaping; finite floats
+# (``repr`` of a finite float is valid JSON and round-trips exactly); free text through
+# ``json.dumps``. Tests decode each writer's output and compare it with the model built
+# from the same values (hypothesis-generated). Incoming bytes always go through decode().
+
+_TRUE_FALSE = ("false", "true")
+
+
+def json_float(x: float) -> str:
+    """A finite float as JSON text (``repr``: exact round trip); ValueError if not finite."""
+    text = float.__repr__(float(x))
+    if text in ("inf", "-inf", "nan"):
+        raise ValueError(f"not a finite number: {text}")
+    return text
+
+
+def _floats(values: Sequence[float]) -> str:
+    """A JSON array of floats already checked finite (z of a submitted job, a checked y)."""
+    return f"[{','.join(map(float.__repr__, values))}]"  # TypeError if one is no float
+
+
+def _text(value: str) -> str:
+    return json.dumps(value, ensure_ascii=False)
+
+
+def json_object(values: Mapping[str, Scalar]) -> str:
+    """A JSON object of JSON scalars (capabilities, diagnostics); ValueError on NaN/inf."""
+    return json.dumps(values, ensure_ascii=False, allow_nan=False, separators=(",", ":"))
+
+
+def job_json(job_id: str, z: Sequence[float], attempt: int, lease_id: str, lease_s: str) -> str:
+    """The JSON of ``Job(job_id=..., z=..., ...)``: ``job_id`` and ``lease_id`` Names,
+    ``z`` 6 finite floats, ``attempt`` >= 1, ``lease_s`` the :func:`json_float` of a
+    positive duration [s]."""
+    return (
+        f'{{"schema_version":1,"kind":"job","job_id":"{job_id}","z":{_floats(z)},'
+        f'"attempt":{int(attempt)},"lease_id":"{lease_id}","lease_s":{lease_s}}}'
+    )
+
+
+def ack_json(
+    job_id: str | None, status: AckStatus, reason: str = "", job: str | None = None
+) -> bytes:
+    """The bytes of ``Ack(job_id=..., status=..., reason=..., job=...)``: ``job_id`` a
+    Name or None, ``job`` a :func:`job_json` or None; ``reason`` is cut to its cap."""
+    name = "null" if job_id is None else f'"{job_id}"'
+    text = _text(reason[:MAX_MESSAGE_CHARS]) if reason else '""'
+    return (
+        f'{{"schema_version":1,"kind":"ack","job_id":{name},"status":"{status}",'
+        f'"reason":{text},"job":{"null" if job is None else job}}}'
+    ).encode()
+
+
+def result_json(
+    job: Job,
+    worker_id: str,
+    *,
+    y: Sequence[float] | None,
+    failure: Failure | None,
+    wall_s: float,
+    want_job: bool,
+    capabilities: str,
+    diagnostics: Mapping[str, Scalar],
+) -> bytes:
+    """The bytes of the :class:`Result` of ``job`` (a decoded, valid Job) from the Name
+    ``worker_id``: exactly one of ``y`` (4 finite floats) and ``failure``; ``wall_s`` >= 0
+    [s]; ``capabilities`` a :func:`json_object`; ``diagnostics`` JSON scalars."""
+    if (y is None) == (failure is None):
+        raise ValueError("a result carries exactly one of y and failure")
+    outcome = (
+        f'"y":{_floats(y)},"failure":null'
+        if failure is None
+        else f'"y":null,"failure":{failure.__pydantic_serializer__.to_json(failure).decode()}'
+    )
+    return (
+        f'{{"schema_version":1,"kind":"result","job_id":"{job.job_id}",'
+        f'"lease_id":"{job.lease_id}","worker_id":"{worker_id}","attempt":{job.attempt},'
+        f'"z":{_floats(job.z)},{outcome},"wall_s":{json_float(wall_s)},'
+        f'"want_job":{_TRUE_FALSE[bool(want_job)]},"capabilities":{capabilities},'
+        f'"diagnostics":{json_object(diagnostics) if diagnostics else "{}"}}}'
+    ).encode()
 
 
 M = TypeVar("M", bound=Message)

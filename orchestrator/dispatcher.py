@@ -52,6 +52,7 @@ from __future__ import annotations
 import functools
 import itertools
 import logging
+import math
 import os
 import queue
 import secrets
@@ -71,14 +72,12 @@ from altraj.common.errors import UserError
 from altraj.common.keys import StudyKeys
 from altraj.common.messages import (
     MAX_MESSAGE_CHARS,
-    Ack,
     AckStatus,
     Cancel,
     Control,
     ControlReply,
     DispatcherStatus,
     Finished,
-    Job,
     JobRequest,
     LeaseCheck,
     LeaseLive,
@@ -88,8 +87,11 @@ from altraj.common.messages import (
     Result,
     Status,
     WorkerStatus,
+    ack_json,
     check_job_input,
     decode,
+    job_json,
+    json_float,
 )
 from altraj.common.session import undeclare
 from altraj.orchestrator.evaluator import EvaluationResult
@@ -131,8 +133,8 @@ class DispatcherConfig:
     reconnect_grace_s: float = 10.0
 
     def __post_init__(self) -> None:
-        if self.lease_s <= 0 or self.hold_s < 0 or self.retry_after_s < 0:
-            raise ValueError("lease_s must be > 0, hold_s and retry_after_s >= 0")
+        if not (0 < self.lease_s < math.inf) or self.hold_s < 0 or self.retry_after_s < 0:
+            raise ValueError("lease_s must be finite and > 0, hold_s and retry_after_s >= 0")
         if self.reconnect_grace_s < 0:
             raise ValueError("reconnect_grace_s must be >= 0")
         if self.max_attempts < 1:
@@ -160,6 +162,26 @@ class _Job:
     # asked for other work): they end without a revocation when the job finishes
     ended: set[str] = field(default_factory=set)
     orphaned_at: float | None = None  # its worker's token disappeared at (monotonic s)
+
+
+class _LeaseTokens:
+    """Unguessable lease tokens: 128 random bits as 32 hex digits each (what
+    ``secrets.token_hex(16)`` gives), cut from one ``os.urandom`` draw per
+    :data:`TOKENS_PER_DRAW` tokens (a system call per lease cost more than the rest of
+    leasing). Not thread-safe: the dispatcher draws under its lock."""
+
+    TOKENS_PER_DRAW = 256
+
+    def __init__(self) -> None:
+        self._hex = ""
+        self._at = 0
+
+    def draw(self) -> str:
+        """The next token, never handed out before."""
+        if self._at >= len(self._hex):
+            self._hex, self._at = os.urandom(16 * self.TOKENS_PER_DRAW).hex(), 0
+        self._at += 32
+        return self._hex[self._at - 32 : self._at]
 
 
 @dataclass
@@ -224,12 +246,14 @@ class Dispatcher:
     ) -> None:
         self.keys = StudyKeys(study)
         self.config = config or DispatcherConfig()
+        self._lease_s_json = json_float(self.config.lease_s)  # in every Job message
         self._session = session
         self._record = record
         self._status = status
         self._on_control = dict(on_control or {})
         self._on_lease = on_lease
         self._epoch = secrets.token_hex(4)
+        self._tokens = _LeaseTokens()  # drawn under _lock
         self._started_at = 0.0
         self._lock = threading.Lock()  # the data below; held briefly, never while replying
         self._serve = threading.RLock()  # serialises the handlers; taken before _lock
@@ -583,12 +607,12 @@ class Dispatcher:
         self._serve_held()
         return True
 
-    def _worker_is_idle(self, worker_id: str, capabilities: Mapping[str, Any]) -> None:
+    def _worker_is_idle(self, worker_id: str, capabilities: dict[str, Any]) -> None:
         """A worker asks for work: it holds no job, so any lease it has is orphaned (and
         ended: it computes nothing under it). O(1) but for those orphans (on every result)."""
         with self._lock:
             if worker_id in self._live:  # only its liveliness token registers a worker
-                self._live[worker_id] = dict(capabilities)
+                self._live[worker_id] = capabilities  # a decoded message's own dict
             orphans = list(self._running_of.get(worker_id, {}).values())
             for job in orphans:
                 if job.lease_id is not None:
@@ -617,7 +641,7 @@ class Dispatcher:
 
     def _send_job(self, query: zenoh.Query, job: _Job) -> None:
         """Answer a pull with a freshly leased job."""
-        query.reply(self.keys.jobs, self._job_message(job).encode())
+        query.reply(self.keys.jobs, self._job_json(job).encode())
         self._job_event(job, "running")
 
     def _lease_locked(self, worker_id: str) -> _Job | None:
@@ -633,7 +657,7 @@ class Dispatcher:
             if not self._queue or self._paused or self._stopping or worker_id not in self._live:
                 picked.append(None)
                 continue
-            lease_id = os.urandom(16).hex()  # unguessable (what secrets uses): a result quotes it
+            lease_id = self._tokens.draw()  # unguessable: a result quotes it
             picked.append((self._jobs[self._queue.popleft()], lease_id, worker_id))
         leases = [p for p in picked if p is not None]
         if leases and self._on_lease is not None:
@@ -650,15 +674,10 @@ class Dispatcher:
             self._start_running_locked(job, lease_id, worker_id, deadline)
         return [None if p is None else p[0] for p in picked]
 
-    def _job_message(self, job: _Job) -> Job:
-        """The wire message of a job just leased."""
-        return Job(
-            job_id=job.job_id,
-            z=job.z,
-            attempt=job.attempt,
-            lease_id=job.lease_id,
-            lease_s=self.config.lease_s,
-        )
+    def _job_json(self, job: _Job) -> str:
+        """The wire message (a :class:`~altraj.common.messages.Job`) of a job just leased."""
+        assert job.lease_id is not None
+        return job_json(job.job_id, job.z, job.attempt, job.lease_id, self._lease_s_json)
 
     def _expire(self, now: float) -> None:
         """Answer pulls held too long with NoJob; end the leases whose deadline passed."""
@@ -881,17 +900,12 @@ class Dispatcher:
                 self._lease_lost(verdict.job, verdict.reason)
         next_jobs = self._lease_to_senders([result for _, result, _ in judged])
         for query, result, verdict in judged:
-            ack = Ack(
-                job_id=result.job_id,
-                status=verdict.status,
-                reason=verdict.reason,
-                job=next_jobs.get(id(result)),
-            )
-            query.reply(self.keys.results, ack.encode())
+            ack = ack_json(result.job_id, verdict.status, verdict.reason, next_jobs.get(id(result)))
+            query.reply(self.keys.results, ack)
             query.drop()  # at once: the reply's end goes out with it, not in another send
         return True
 
-    def _lease_to_senders(self, results: Sequence[Result]) -> dict[int, Job]:
+    def _lease_to_senders(self, results: Sequence[Result]) -> dict[int, str]:
         """Lease a next job to each worker that asked for one with its result (the last
         result of a worker in the batch carries it), the leases journaled together;
         ``id(result)`` -> the job's wire message."""
@@ -904,7 +918,7 @@ class Dispatcher:
         for result, job in zip(wanting.values(), jobs, strict=True):
             if job is not None:
                 self._job_event(job, "running")
-                out[id(result)] = self._job_message(job)
+                out[id(result)] = self._job_json(job)
         return out
 
     def _judge(self, result: Result) -> _Verdict:
@@ -945,9 +959,7 @@ class Dispatcher:
             self._counters.rejected += 1
         self.rejections.append(Rejection(job_id, worker_id, reason))
         reason = reason[:MAX_MESSAGE_CHARS]
-        query.reply(
-            self.keys.results, Ack(job_id=job_id, status="rejected", reason=reason).encode()
-        )
+        query.reply(self.keys.results, ack_json(job_id, "rejected", reason))
         self.publish_progress(
             {"event": "rejected", "job_id": job_id, "worker_id": worker_id, "reason": reason}
         )

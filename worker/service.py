@@ -52,10 +52,11 @@ from altraj.common.messages import (
     JobRequest,
     MessageError,
     NoJob,
-    Result,
     Status,
     decode,
     decode_job_reply,
+    json_object,
+    result_json,
 )
 from altraj.common.session import (
     TransportConfig,
@@ -199,7 +200,7 @@ class Worker:
         self.session = session
         self.options = options
         self.keys = StudyKeys(options.study)
-        self.worker_id = options.worker_id or default_worker_id()
+        self.worker_id = check_name("worker", options.worker_id or default_worker_id())
         self.adapter = adapter
         self.stop = stop
         self.adapter_id = options.spec.identity
@@ -209,6 +210,7 @@ class Worker:
             "host": socket.gethostname(),
             "pid": os.getpid(),
         }
+        self._capabilities_json = json_object(self.capabilities)  # in every Result
         self.jobs_done = 0
         self.jobs_cancelled = 0
         self._watch: LeaseWatch | None = None
@@ -255,21 +257,22 @@ class Worker:
                         continue
                 if not self._adapter_checked:
                     self._check_adapter()
-                result = self._evaluate(job)
-                if result is None:  # cancelled: nothing to send, ask for the next job
+                outcome = self._evaluate(job)
+                if outcome is None:  # cancelled: nothing to send, ask for the next job
                     self.jobs_cancelled += 1
                     job = None
                     continue
-                ack = self._send(result)
+                ack = self._send(job.job_id, outcome.payload)
                 self.jobs_done += 1
-                log.info(
-                    "job %s (attempt %d) %s in %.3g s, %s",
-                    job.job_id,
-                    job.attempt,
-                    "failed" if result.failure is not None else "done",
-                    result.wall_s,
-                    ack.status,
-                )
+                if log.isEnabledFor(logging.INFO):
+                    log.info(
+                        "job %s (attempt %d) %s in %.3g s, %s",
+                        job.job_id,
+                        job.attempt,
+                        "failed" if outcome.failed else "done",
+                        outcome.wall_s,
+                        ack.status,
+                    )
                 job = ack.job
         finally:
             if finished is not None:
@@ -368,7 +371,7 @@ class Worker:
                 log.error("unreadable job reply: %s", exc.reason)
         return None
 
-    def _evaluate(self, job: Job) -> Result | None:
+    def _evaluate(self, job: Job) -> _Outcome | None:
         """Run the adapter on ``job``; the result asks for the next job unless stopping.
         None if the job was cancelled meanwhile (its outcome, whatever it is, is dropped)."""
         assert self._watch is not None
@@ -403,23 +406,21 @@ class Worker:
             )
         else:
             log.info("job %s attempt %d done in %.3g s", job.job_id, job.attempt, wall_s)
-        return Result(
-            job_id=job.job_id,
-            lease_id=job.lease_id,
-            worker_id=self.worker_id,
-            attempt=job.attempt,
-            z=job.z,
+        payload = result_json(
+            job,
+            self.worker_id,
             y=y,
             failure=failure,
             wall_s=wall_s,
             want_job=not self.stop.is_set(),
-            capabilities=self.capabilities,
+            capabilities=self._capabilities_json,
             diagnostics=diagnostics,
         )
+        return _Outcome(payload, failure is not None, wall_s)
 
-    def _send(self, result: Result) -> Ack:
-        """Send ``result`` until an ack arrives (retrying with backoff, forever)."""
-        payload = result.encode()
+    def _send(self, job_id: str, payload: bytes) -> Ack:
+        """Send the result of job ``job_id`` until an ack arrives (retrying with backoff,
+        forever)."""
         backoff = BACKOFF_MIN_S
         while True:
             for reply in self.session.get(
@@ -428,7 +429,7 @@ class Worker:
                 if reply.ok is None:
                     log.warning(
                         "result %s not acknowledged: %s",
-                        result.job_id,
+                        job_id,
                         _text(reply.err.payload.to_bytes()),
                     )
                     continue
@@ -438,10 +439,20 @@ class Worker:
                     log.error("unreadable ack: %s", exc.reason)
                     continue
                 if ack.status != "accepted":
-                    log.warning("result %s %s: %s", result.job_id, ack.status, ack.reason)
+                    log.warning("result %s %s: %s", job_id, ack.status, ack.reason)
                 return ack
             time.sleep(backoff)
             backoff = min(2 * backoff, BACKOFF_MAX_S)
+
+
+@dataclass(frozen=True)
+class _Outcome:
+    """A job's result as it goes out: the bytes of its :class:`Result`, and what the
+    job's log line says of it."""
+
+    payload: bytes
+    failed: bool
+    wall_s: float
 
 
 def _discard_when_done(job_id: str) -> None:

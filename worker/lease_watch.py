@@ -27,7 +27,6 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import zenoh
 
@@ -49,28 +48,22 @@ CHECK_TIMEOUT_S = 5.0  # how long one lease check waits for the orchestrator [s]
 EARLY_CANCELS = 8  # cancels of no running job kept for a job whose watch has not begun
 
 
-@dataclass
 class Watched:
-    """The job being computed, and whether its lease was revoked (``reason`` why)."""
+    """The job being computed, and whether its lease was revoked (``reason`` why); the
+    ``with`` context of :meth:`LeaseWatch.watching` (one object a job)."""
 
-    job: Job
-    next_check: float  # monotonic time of its next lease check [s]
-    cancelled: bool = False  # set once, under the watch's lock (no Event: nobody waits)
-    reason: str = ""
+    __slots__ = ("_watch", "cancelled", "job", "next_check", "reason")
 
-
-class _Watching:
-    """The context of :meth:`LeaseWatch.watching` (a class, not a generator: it is
-    entered once per job)."""
-
-    __slots__ = ("_watch", "_watched")
-
-    def __init__(self, watch: LeaseWatch, watched: Watched) -> None:
-        self._watch, self._watched = watch, watched
+    def __init__(self, watch: LeaseWatch, job: Job, next_check: float) -> None:
+        self._watch = watch
+        self.job = job
+        self.next_check = next_check  # monotonic time of its next lease check [s]
+        self.cancelled = False  # set once, under the watch's lock (no Event: nobody waits)
+        self.reason = ""
 
     def __enter__(self) -> Watched:
-        self._watch._set_current(self._watched)
-        return self._watched
+        self._watch._set_current(self)
+        return self
 
     def __exit__(self, *_exc: object) -> None:
         self._watch._set_current(None)
@@ -107,10 +100,10 @@ class LeaseWatch:
         self._thread = threading.Thread(target=self._run, name="altraj-lease-watch", daemon=True)
         self._thread.start()
 
-    def watching(self, job: Job) -> _Watching:
+    def watching(self, job: Job) -> Watched:
         """Watch ``job``'s lease while the ``with`` block computes it (``as``: its
         :class:`Watched`). The thread is not woken: see :meth:`_run`."""
-        return _Watching(self, Watched(job, time.monotonic() + self.check_s))
+        return Watched(self, job, time.monotonic() + self.check_s)
 
     def _set_current(self, watched: Watched | None) -> None:
         """Watch ``watched`` (None: no job), cancelled at once if its lease's Cancel

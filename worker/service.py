@@ -35,7 +35,7 @@ import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import zenoh
@@ -445,10 +445,9 @@ class Worker:
             backoff = min(2 * backoff, BACKOFF_MAX_S)
 
 
-@dataclass(frozen=True)
-class _Outcome:
+class _Outcome(NamedTuple):
     """A job's result as it goes out: the bytes of its :class:`Result`, and what the
-    job's log line says of it."""
+    job's log line says of it (a tuple: one is built per job)."""
 
     payload: bytes
     failed: bool

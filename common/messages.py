@@ -353,8 +353,9 @@ Bytes = bytes | bytearray | memoryview | None
 
 
 def decode(kind: type[M], data: Bytes) -> M:
-    """Parse ``data`` as a message of type ``kind`` or raise :class:`MessageError`."""
-    return _decode(kind.model_validate_json, data, kind.__name__)
+    """Parse ``data`` as a message of type ``kind`` or raise :class:`MessageError` (the
+    model's validator itself: ``model_validate_json`` only wraps it in argument checks)."""
+    return _decode(kind.__pydantic_validator__.validate_json, data, kind.__name__)
 
 
 def decode_job_reply(data: Bytes) -> Job | NoJob:

@@ -1039,7 +1039,8 @@ _NOT_REGISTERED = NoJob(
 
 
 def _payload(query: zenoh.Query) -> bytes | None:
-    return None if query.payload is None else query.payload.to_bytes()
+    payload = query.payload  # each read of the attribute builds a new object
+    return None if payload is None else payload.to_bytes()
 
 
 def _evaluation_result(result: Result, z: tuple[float, ...]) -> EvaluationResult:

@@ -362,11 +362,12 @@ class Worker:
         request = JobRequest(worker_id=self.worker_id, capabilities=self.capabilities)
         replies = self.session.get(self.keys.jobs, payload=request.encode(), timeout=PULL_TIMEOUT_S)
         for reply in replies:
-            if reply.ok is None:
+            answer = reply.ok  # each read of the attribute builds a new object
+            if answer is None:
                 log.debug("pull error: %s", _text(reply.err.payload.to_bytes()))
                 continue
             try:
-                return decode_job_reply(reply.ok.payload.to_bytes())
+                return decode_job_reply(answer.payload.to_bytes())
             except MessageError as exc:
                 log.error("unreadable job reply: %s", exc.reason)
         return None
@@ -426,7 +427,8 @@ class Worker:
             for reply in self.session.get(
                 self.keys.results, payload=payload, timeout=RESULT_TIMEOUT_S
             ):
-                if reply.ok is None:
+                answer = reply.ok  # each read of the attribute builds a new object
+                if answer is None:
                     log.warning(
                         "result %s not acknowledged: %s",
                         job_id,
@@ -434,7 +436,7 @@ class Worker:
                     )
                     continue
                 try:
-                    ack = decode(Ack, reply.ok.payload.to_bytes())
+                    ack = decode(Ack, answer.payload.to_bytes())
                 except MessageError as exc:
                     log.error("unreadable ack: %s", exc.reason)
                     continue

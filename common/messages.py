@@ -287,12 +287,12 @@ def _floats(values: Sequence[float]) -> str:
 
 
 def _text(value: str) -> str:
-    return json.dumps(value, ensure_ascii=False)
+    return json.dumps(value)  # ASCII: any str encodes, a lone surrogate too
 
 
 def json_object(values: Mapping[str, Scalar]) -> str:
     """A JSON object of JSON scalars (capabilities, diagnostics); ValueError on NaN/inf."""
-    return json.dumps(values, ensure_ascii=False, allow_nan=False, separators=(",", ":"))
+    return json.dumps(values, allow_nan=False, separators=(",", ":"))
 
 
 def job_json(job_id: str, z: Sequence[float], attempt: int, lease_id: str, lease_s: str) -> str:

@@ -26,6 +26,7 @@ from altraj.common.messages import (
     Failure,
     Job,
     JobRequest,
+    MessageError,
     Result,
     ack_json,
     decode,
@@ -155,6 +156,26 @@ def test_the_writers_refuse_what_the_models_refuse() -> None:
         result_json(job, "w", y=(1.0, 2.0, 3.0, 4.0), failure=failure, **common)
     with pytest.raises(TypeError):  # not floats: the caller's values were not checked
         job_json("j", (1, 2, 3, 4, 5, 6), 1, "l", "1.0")
+
+
+def test_text_that_is_no_unicode_still_goes_out_and_is_refused_in_one_line() -> None:
+    """A lone surrogate (``str`` of bytes decoded with surrogateescape, e.g. a solver's
+    output quoted in a diagnostic or a reason) is written escaped, never raising while
+    the result or ack is written; the reader refuses it with one clear message."""
+    job = Job(job_id="j", z=(1, 2, 3, 4, 5, 6), attempt=1, lease_id="l", lease_s=1)
+    common = {"wall_s": 0.0, "want_job": False, "capabilities": "{}"}
+    written = result_json(
+        job,
+        "w",
+        y=(1.0, 2.0, 3.0, 4.0),
+        failure=None,
+        **common,
+        diagnostics={"solver": "bad \udc80 byte"},
+    )
+    with pytest.raises(MessageError, match=r"invalid Result: .*surrogate"):
+        decode(Result, written)
+    with pytest.raises(MessageError, match=r"invalid Ack: .*surrogate"):
+        decode(Ack, ack_json("j", "rejected", "bad \udc80 byte"))
 
 
 def test_lease_tokens_are_unique_128_bit_hex_across_draws() -> None:

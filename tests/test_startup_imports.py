@@ -10,7 +10,22 @@ from pathlib import Path
 
 from altraj.orchestrator import provenance
 
-NOT_FOR_A_LOCAL_STUDY = ("zenoh", "matplotlib", "sklearn", "pandas", "altraj.bench")
+NOT_FOR_A_LOCAL_STUDY = (
+    "zenoh",
+    "matplotlib",
+    "sklearn",
+    "pandas",
+    "altraj.bench",
+    # the rest of scipy.optimize and scipy.spatial (orchestrator/core/scipy_lean.py)
+    "scipy.optimize._linprog",
+    "scipy.optimize._shgo",
+    "scipy.spatial.distance",
+    "scipy.spatial.transform",
+    "scipy.special",
+    # numpy's tools that scipy's array-API layer imported (core/scipy_lean.py)
+    "numpy.f2py.crackfortran",
+    "unittest",
+)
 
 
 def _python(code: str, cwd: Path | None = None) -> str:
@@ -54,3 +69,19 @@ def test_versions_from_dist_info_names_match_importlib_metadata():
 def test_a_prefetched_git_lookup_is_the_one_asked_for():
     provenance.prefetch()
     assert provenance.git_commit() == provenance._git_commit()
+
+
+def test_study_help_imports_neither_the_loop_nor_the_config_models():
+    """``altraj study --help`` (and a bad argument) needs the parser only: not scipy and
+    h5py (the loop) nor the config's pydantic models (~0.1 s to build)."""
+    code = (
+        "import sys\n"
+        "from altraj.orchestrator.cli import main\n"
+        "try:\n"
+        "    main(['study', '--help'])\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "heavy = ('altraj.orchestrator.config', 'altraj.orchestrator.study', 'scipy', 'h5py')\n"
+        "print([m for m in heavy if m in sys.modules])\n"
+    )
+    assert _python(code) == "[]"

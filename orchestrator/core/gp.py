@@ -59,13 +59,17 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import solve_triangular
 from scipy.linalg.lapack import dpotrf, dpotrs
-from scipy.spatial.distance import cdist, pdist, squareform
 from threadpoolctl import ThreadpoolController
 
 from altraj.common.domain import IDX_CM, N_Y, N_Z, Y_NAMES, Z_NAMES, Domain
 from altraj.orchestrator.config import SurrogateConfig
 from altraj.orchestrator.core.kernels import KERNELS, StationaryKernel
 from altraj.orchestrator.core.lapack import potrf, potri, potrs, syrk_lower
+from altraj.orchestrator.core.scipy_lean import (
+    pairwise_sqeuclidean,
+    scipy_optimize,
+    sqeuclidean,
+)
 
 Array = NDArray[np.float64]
 
@@ -308,16 +312,23 @@ def _extend_factor(
 
 def _gram(a: Array, b: Array, scale: Array, signal: float, kernel: StationaryKernel) -> Array:
     """s2 f(s) between unit-cube rows a (m, 6) and b (k, 6); scale (6,) = sqrt(c) / l."""
-    return signal * kernel.profile(cdist(a * scale, b * scale, "sqeuclidean"))
+    return signal * kernel.profile(sqeuclidean(a * scale, b * scale))
 
 
 def _training_gram(x: Array, scale: Array, signal: float, kernel: StationaryKernel) -> Array:
     """:func:`_gram` of the rows of x (n, 6) among themselves, the same K to the bit (the
-    same squared distances, ``pdist`` against ``cdist``, and the same profile; f(0) on the
-    diagonal), with the kernel evaluated on the n (n - 1) / 2 pairs a < b only and
-    mirrored by ``squareform``."""
+    same squared distances, ``pdist``'s against ``cdist``'s, and the same profile; f(0) on
+    the diagonal), with the kernel evaluated on the n (n - 1) / 2 pairs a < b only and
+    mirrored row by row."""
     n = x.shape[0]
-    K = squareform(signal * kernel.profile(pdist(x * scale, "sqeuclidean")))
+    pairs = signal * kernel.profile(pairwise_sqeuclidean(x * scale))  # pdist's order
+    K = np.empty((n, n))
+    start = 0
+    for a in range(n - 1):  # row a of the condensed vector: the pairs (a, a + 1 .. n - 1)
+        stop = start + n - 1 - a
+        K[a, a + 1 :] = pairs[start:stop]
+        K[a + 1 :, a] = pairs[start:stop]
+        start = stop
     K.flat[:: n + 1] = signal * kernel.profile(np.zeros(1))[0]
     return K
 
@@ -370,7 +381,7 @@ def _gradient_at_factor(
         diagonal = np.triu(block[:, :b])
         diagonal += np.triu(diagonal, 1).T
         W[:, :b] -= diagonal
-        diagonal_weights = kernel.weight(cdist(u[i0:i1], u[i0:i1], "sqeuclidean"))
+        diagonal_weights = kernel.weight(sqeuclidean(u[i0:i1], u[i0:i1]))
         W[:, :b] *= diagonal_weights
         if kept and i1 > factor.weights_kept:  # for later checks, whose blocks may cut elsewhere
             strict = _strict_upper_pairs(b)
@@ -380,7 +391,7 @@ def _gradient_at_factor(
         if kept:
             W[:, b:] *= _kept_pair_weights(inverse, u, i0, i1, factor.weights_kept, kernel)
         else:
-            W[:, b:] *= kernel.weight(cdist(u[i0:i1], u[i1:], "sqeuclidean"))
+            W[:, b:] *= kernel.weight(sqeuclidean(u[i0:i1], u[i1:]))
         x_rows, x_cols = x[i0:i1], x[i0:]
         pair_sums += (
             W.sum(axis=1) @ (x_rows * x_rows)
@@ -419,7 +430,7 @@ def _kept_pair_weights(
     kept_weights = inverse[i0:i1, i1:]
     start = max(kept, i1)
     if start < u.shape[0]:
-        kept_weights[:, start - i1 :] = kernel.weight(cdist(u[i0:i1], u[start:], "sqeuclidean"))
+        kept_weights[:, start - i1 :] = kernel.weight(sqeuclidean(u[i0:i1], u[start:]))
     return kept_weights
 
 
@@ -651,8 +662,7 @@ def _maximise_lml(
     after a stall) first tries a step of about this size (:func:`_first_step_scale`),
     for a start near the optimum; None: L-BFGS-B's own first step.
     """
-    from scipy.optimize import minimize  # 0.5 s to import; only a re-optimisation needs it
-
+    minimize = scipy_optimize("minimize", "_minimize")  # not the rest of scipy.optimize
     evaluations, best_lml, best_theta = 0, -np.inf, None
     sq_diff = UpperPairs.of(sq_diff)
     for x0 in starts:
@@ -711,6 +721,14 @@ BLAS_THREADS = 1
 sizes of a study (n up to a few thousand, a few dozen query points) one thread is
 faster on a shared 2-core machine: predict_variance took 9.7-10.4 ms per call with
 OpenBLAS's two threads vs 2.8-3.0 ms with one under contention (issue 15)."""
+
+THREADED_FIT_POINTS = 100
+"""Training points from which :meth:`GPBank.fit` runs the four fits in threads. Below,
+a likelihood evaluation is a few dozen GIL-holding numpy calls on small arrays, and two
+threads only contend for the GIL: cold fits of the example ascent's DoE took 0.17-0.26 s
+serial vs 0.28 s in 2 threads at n = 20, 0.31 vs 0.49-0.52 s at 40, 0.40-0.53 vs
+0.53-0.55 s at 80, and 0.99-1.03 vs 0.82 s at 150 (wall, bit-identical thetas; 2026-12-21
+20:14 UTC, load 1.9; the first fit of ``altraj study`` is at n = 20, issue 15)."""
 
 _Method = TypeVar("_Method", bound=Callable[..., Any])
 _T = TypeVar("_T")
@@ -937,7 +955,8 @@ class GPBank:
             )
             return theta_j, count, self._factor_at(data, theta_j, j)
 
-        results = self._per_output(fit_output, self._fit_order)
+        threaded = data.z.shape[0] >= THREADED_FIT_POINTS
+        results = self._per_output(fit_output, self._fit_order, threaded)
         counts = [count for _, count, _ in results]
         # longest first (the last fit's counts predict the next's): with 2 threads and
         # counts 11, 5, 6, 7 the wall time is that of 16 evaluations instead of 18
@@ -1082,11 +1101,13 @@ class GPBank:
             for j, name in enumerate(Y_NAMES)
         )
 
-    def _per_output(self, work: Callable[[int], _T], order: Sequence[int] = range(N_Y)) -> list[_T]:
+    def _per_output(
+        self, work: Callable[[int], _T], order: Sequence[int] = range(N_Y), threaded: bool = True
+    ) -> list[_T]:
         """``work(j)`` for the four outputs j (results in output order), in
-        :attr:`threads` threads when more than one (LAPACK runs without the GIL, so the
-        outputs overlap on the CPUs), started in ``order``."""
-        if self.threads > 1:
+        :attr:`threads` threads when more than one and ``threaded`` (LAPACK runs without
+        the GIL, so the outputs overlap on the CPUs), started in ``order``."""
+        if self.threads > 1 and threaded:
             with ThreadPoolExecutor(self.threads) as pool:
                 futures = {j: pool.submit(work, j) for j in order}
                 return [futures[j].result() for j in range(N_Y)]
@@ -1222,7 +1243,7 @@ class GPBank:
     def _pair_profile(self, post: _Posterior, a: Array, b: Array, j: int) -> Array:
         """Kernel profile f of GP j between unit-cube points a (m, 6) and b (k, 6): (m, k)."""
         scale = post.scale[j]
-        return self.kernel.profile(cdist(a * scale, b * scale, "sqeuclidean"))
+        return self.kernel.profile(sqeuclidean(a * scale, b * scale))
 
     @_blas_policy
     def predict_mean(self, z: Array) -> Array:

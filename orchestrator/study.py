@@ -38,6 +38,7 @@ from altraj.common.domain import IDX_DELTA
 from altraj.common.errors import UserError
 from altraj.orchestrator import provenance
 from altraj.orchestrator.config import StudyConfig
+from altraj.orchestrator.core.aero import DeltaLine, delta_line
 from altraj.orchestrator.core.band import (
     N_STORED,
     BandResult,
@@ -121,6 +122,12 @@ class _CancellableProvider:
         if self.stop.is_set():
             raise Cancelled
         return self.inner.pitching_moment(z)
+
+    def along_delta(self, z: NDArray[np.float64]) -> DeltaLine:
+        """The inner provider along the elevator axis (one trim; checked once per trim)."""
+        if self.stop.is_set():
+            raise Cancelled
+        return delta_line(self.inner, z)
 
 
 class _StopNow(Exception):

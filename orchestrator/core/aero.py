@@ -4,6 +4,12 @@ The dynamics never know which one they run on. A provider maps rows of
 z = (h, M, alpha, delta, far, m_prop) to rows of y = (CD, CL, Cm, mdot_air);
 see :mod:`altraj.common.domain` for units. ``pitching_moment`` exists so that the trim
 root solve, which needs only Cm, can take a cheaper path (one GP instead of four).
+
+The trim varies only the elevator at one flight condition, so it asks for the provider
+along that line (:func:`delta_line`): a provider with an ``along_delta(z)`` method
+(:class:`~altraj.orchestrator.core.gp.GPBank`: the squared distances to the training
+inputs computed once per trim, not once per call) gives its own :class:`DeltaLine`;
+any other one is called row by row (:class:`ProviderLine`), giving the same values.
 """
 
 from __future__ import annotations
@@ -13,7 +19,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from altraj.common.domain import IDX_CM
+from altraj.common.domain import IDX_CM, IDX_DELTA
 
 
 @runtime_checkable
@@ -27,6 +33,82 @@ class AeroProvider(Protocol):
     def pitching_moment(self, z: NDArray[np.float64]) -> NDArray[np.float64]:
         """(n, 6) inputs -> (n,) Cm about the centre of gravity."""
         ...
+
+
+class DeltaLine(Protocol):
+    """A provider at one flight condition z with only the elevator delta [deg] free."""
+
+    def pitching_moment(self, delta: float) -> float:
+        """Cm at delta, as ``provider.pitching_moment`` gives it for the row."""
+        ...
+
+    def evaluate(self, delta: float) -> NDArray[np.float64]:
+        """(4,) outputs at delta, as ``provider.evaluate`` gives them for the row."""
+        ...
+
+    def evaluate_cm(self, delta: float) -> float:
+        """``evaluate(delta)[IDX_CM]`` (one call), the rest of that evaluation left to
+        :meth:`last_outputs`; for a trim that may stop at delta or may not."""
+        ...
+
+    def last_outputs(self) -> NDArray[np.float64]:
+        """``evaluate(delta)`` at the last :meth:`evaluate_cm`'s delta (no new call)."""
+        ...
+
+
+class ProviderLine:
+    """:class:`DeltaLine` of any provider: sets the delta column of the row z (1, 6)
+    (in place) and calls the provider on it."""
+
+    def __init__(self, provider: AeroProvider, z: NDArray[np.float64]) -> None:
+        self.provider, self.z = provider, z
+        self._last: NDArray[np.float64] | None = None
+
+    def pitching_moment(self, delta: float) -> float:
+        self.z[0, IDX_DELTA] = delta
+        return float(self.provider.pitching_moment(self.z)[0])
+
+    def evaluate(self, delta: float) -> NDArray[np.float64]:
+        self.z[0, IDX_DELTA] = delta
+        return np.asarray(self.provider.evaluate(self.z)[0], dtype=float)
+
+    def evaluate_cm(self, delta: float) -> float:
+        self._last = self.evaluate(delta)
+        return float(self._last[IDX_CM])
+
+    def last_outputs(self) -> NDArray[np.float64]:
+        if self._last is None:
+            raise RuntimeError("last_outputs before evaluate_cm")
+        return self._last
+
+
+def delta_line(provider: AeroProvider, z: NDArray[np.float64]) -> DeltaLine:
+    """The provider along the elevator axis through the row z (1, 6): its own
+    ``along_delta(z)`` if it has one, else a :class:`ProviderLine`."""
+    along = getattr(provider, "along_delta", None)
+    return ProviderLine(provider, z) if along is None else along(z)
+
+
+class _CountedLine:
+    """A :class:`DeltaLine` adding one call per evaluation to a :class:`CountingProvider`."""
+
+    def __init__(self, counter: CountingProvider, line: DeltaLine) -> None:
+        self.counter, self.line = counter, line
+
+    def pitching_moment(self, delta: float) -> float:
+        self.counter.calls += 1
+        return self.line.pitching_moment(delta)
+
+    def evaluate(self, delta: float) -> NDArray[np.float64]:
+        self.counter.calls += 1
+        return self.line.evaluate(delta)
+
+    def evaluate_cm(self, delta: float) -> float:
+        self.counter.calls += 1
+        return self.line.evaluate_cm(delta)
+
+    def last_outputs(self) -> NDArray[np.float64]:
+        return self.line.last_outputs()
 
 
 class CountingProvider:
@@ -49,6 +131,10 @@ class CountingProvider:
         z = np.atleast_2d(z)
         self.calls += z.shape[0]
         return self.inner.pitching_moment(z)
+
+    def along_delta(self, z: NDArray[np.float64]) -> DeltaLine:
+        """The inner provider's :func:`delta_line` through z (1, 6), one call a point."""
+        return _CountedLine(self, delta_line(self.inner, z))
 
 
 class FunctionProvider:

@@ -61,7 +61,7 @@ from scipy.linalg.lapack import dpotrf, dpotrs
 from scipy.spatial.distance import cdist
 from threadpoolctl import ThreadpoolController
 
-from altraj.common.domain import IDX_CM, N_Y, N_Z, Y_NAMES, Z_NAMES, Domain
+from altraj.common.domain import IDX_CM, IDX_DELTA, N_Y, N_Z, Y_NAMES, Z_NAMES, Domain
 from altraj.orchestrator.config import SurrogateConfig
 from altraj.orchestrator.core.kernels import KERNELS, StationaryKernel
 from altraj.orchestrator.core.lapack import potrf, potri, potrs, syrk_lower
@@ -686,6 +686,67 @@ def _posterior(
     )
 
 
+# --------------------------------------------------------------------------- one row
+
+_NOT_CM = [j for j in range(N_Y) if j != IDX_CM]
+
+
+class _DeltaLine:
+    """The posterior means at one point z along the elevator axis, original units.
+
+    The single-row paths of :class:`GPBank`: s_aj = sum_d (z_d - z_ad)^2 row_metric_dj
+    is the scaled squared distance to every training point a for all four GPs in one
+    product, then eq. 7 for all four as one product with the block-diagonal
+    coefficients (Cm alone: ``cm_metric``, ``cm_coef``). The squared differences
+    (n, 6) are kept, and a new delta recomputes only their delta column: the trim
+    varies nothing else, and every number is computed by the same operations on the
+    same operands as a fresh row would be, so the values are identical.
+    """
+
+    def __init__(self, post: _Posterior, profile: Callable[[Array], Array], z: Array) -> None:
+        self.post, self.profile = post, profile
+        self.squared = post.z - z.reshape(1, N_Z)
+        self.squared *= self.squared
+        self.delta = float(z.reshape(-1)[IDX_DELTA])
+        """The delta [deg] the squared differences are at."""
+
+    def _squared_at(self, delta: float) -> Array:
+        if delta != self.delta:
+            column = self.post.z[:, IDX_DELTA] - delta
+            column *= column
+            self.squared[:, IDX_DELTA] = column
+            self.delta = delta
+        return self.squared
+
+    def pitching_moment(self, delta: float) -> float:
+        """Cm at delta [deg]."""
+        post = self.post
+        f = self.profile(self._squared_at(delta) @ post.cm_metric)
+        return float(post.y_mean[IDX_CM] + f @ post.cm_coef)
+
+    def evaluate(self, delta: float) -> Array:
+        """(4,) means at delta [deg]."""
+        post = self.post
+        f = self.profile(self._squared_at(delta) @ post.row_metric)
+        return post.y_mean + f.reshape(-1) @ post.row_coef
+
+    def evaluate_cm(self, delta: float) -> float:
+        """``evaluate(delta)[IDX_CM]``, bit for bit, with the other three profiles left
+        to :meth:`last_outputs`: the block-diagonal product adds exact zeros for them."""
+        post = self.post
+        s = self._squared_at(delta) @ post.row_metric
+        f = np.zeros_like(s)
+        f[:, IDX_CM] = self.profile(s[:, IDX_CM])
+        self._pending = s, f
+        return float(post.y_mean[IDX_CM] + (f.reshape(-1) @ post.row_coef)[IDX_CM])
+
+    def last_outputs(self) -> Array:
+        """``evaluate(delta)`` at the delta of the last :meth:`evaluate_cm`."""
+        s, f = self._pending
+        f[:, _NOT_CM] = self.profile(s[:, _NOT_CM])
+        return self.post.y_mean + f.reshape(-1) @ self.post.row_coef
+
+
 # --------------------------------------------------------------------------- the bank
 
 
@@ -1038,17 +1099,17 @@ class GPBank:
     # ----------------------------------------------------------------- means
 
     def mean_row(self, z: Array) -> Array:
-        """Posterior means (4,) at one point z (6,) or (1, 6), original units: the fast path.
+        """Posterior means (4,) at one point z (6,) or (1, 6), original units: the fast
+        path (:meth:`_DeltaLine.evaluate`)."""
+        line = self.along_delta(z)
+        return line.evaluate(line.delta)
 
-        s_aj = sum_d (z_d - z_ad)^2 row_metric_dj gives the scaled squared distance
-        to every training point a for all four GPs in one product; then eq. 7 for
-        all four as one product with the block-diagonal coefficients.
-        """
-        post = self._state()
-        d = post.z - z
-        d *= d
-        f = self.kernel.profile(d @ post.row_metric)
-        return post.y_mean + f.reshape(-1) @ post.row_coef
+    def along_delta(self, z: Array) -> _DeltaLine:
+        """The posterior means along the elevator axis through the point z (6,) or
+        (1, 6), original units (:class:`~altraj.orchestrator.core.aero.DeltaLine`, what
+        the trim iterates on): bit for bit :meth:`mean_row` and :meth:`pitching_moment`
+        of the point with its delta replaced."""
+        return _DeltaLine(self._state(), self.kernel.profile, np.asarray(z, dtype=float))
 
     def _pair_profile(self, post: _Posterior, a: Array, b: Array, j: int) -> Array:
         """Kernel profile f of GP j between unit-cube points a (m, 6) and b (k, 6): (m, k)."""
@@ -1073,13 +1134,11 @@ class GPBank:
 
     def pitching_moment(self, z: Array) -> Array:
         """AeroProvider: Cm posterior mean (n,) at z (n, 6), from the Cm GP only."""
-        post = self._state()
         z = np.asarray(z, dtype=float)
         if z.size == N_Z:
-            d = post.z - z
-            d *= d
-            f = self.kernel.profile(d @ post.cm_metric)
-            return np.array([post.y_mean[IDX_CM] + f @ post.cm_coef])
+            line = self.along_delta(z)
+            return np.array([line.pitching_moment(line.delta)])
+        post = self._state()
         u = self.domain.to_unit(np.atleast_2d(z))
         return post.y_mean[IDX_CM] + self._pair_profile(post, u, post.x, IDX_CM) @ post.cm_coef
 

@@ -10,9 +10,14 @@ exact call) or on the surrogate's mean of Cm, so it is built to need few calls:
 * **Accept at an evaluated point.** A point d is accepted when its own Newton
   correction |Cm(d) / slope| is at most ``tol_deg``, so the outputs there are the
   outputs at the trimmed delta. When the next point is predicted to be the last one
-  it is evaluated with ``provider.evaluate`` (all four outputs) rather than
-  ``provider.pitching_moment``, which saves the separate final evaluation. A call
-  is a row either way; the prediction only decides how much surrogate work is done.
+  its Cm is taken from a full evaluation (``DeltaLine.evaluate_cm``, the Cm that
+  ``provider.evaluate`` gives) rather than from ``provider.pitching_moment``, and the
+  other three outputs are completed only if it is accepted: this saves the separate
+  final evaluation. A call is a row either way; the prediction only decides how much
+  surrogate work is done.
+* **One flight condition.** The provider is called along the elevator axis through
+  the row (:func:`~altraj.orchestrator.core.aero.delta_line`), so a surrogate can keep
+  what does not depend on delta between the calls of one trim.
 * **Safeguard.** When a secant step leaves [lo, hi] or the sign-change bracket known
   so far, or does not converge in a few steps, Brent's method (``scipy.optimize.brentq``)
   runs on the tightest bracket found among the points already evaluated (they are
@@ -30,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from altraj.common.domain import IDX_ALPHA, IDX_CM, IDX_DELTA, IDX_H, IDX_MACH
-from altraj.orchestrator.core.aero import AeroProvider
+from altraj.orchestrator.core.aero import AeroProvider, delta_line
 
 WARM_EVALUATIONS = 5
 """Secant evaluations tried from the warm start before falling back on Brent's method."""
@@ -82,11 +87,13 @@ class TrimState:
 
 
 class _Evaluations:
-    """The trim's view of the provider on one row z (1, 6): Cm or all outputs at a
-    delta, every point cached so that a fallback never pays for it twice."""
+    """The trim's view of the provider on one row z (1, 6), through its
+    :func:`~altraj.orchestrator.core.aero.delta_line`: Cm or all outputs at a delta,
+    every point cached so that a fallback never pays for it twice. z's delta column
+    holds the last delta evaluated."""
 
     def __init__(self, provider: AeroProvider, z: NDArray[np.float64]) -> None:
-        self.provider = provider
+        self.line = delta_line(provider, z)
         self.z = z
         self.cm: dict[float, float] = {}
         self.calls = 0
@@ -94,16 +101,27 @@ class _Evaluations:
     def pitching_moment(self, delta: float) -> float:
         if delta not in self.cm:
             self.z[0, IDX_DELTA] = delta
-            self.cm[delta] = float(self.provider.pitching_moment(self.z)[0])
+            self.cm[delta] = self.line.pitching_moment(delta)
             self.calls += 1
         return self.cm[delta]
 
     def full(self, delta: float) -> NDArray[np.float64]:
         self.z[0, IDX_DELTA] = delta
-        y = np.asarray(self.provider.evaluate(self.z)[0], dtype=float)
+        y = self.line.evaluate(delta)
         self.cm[delta] = float(y[IDX_CM])
         self.calls += 1
         return y
+
+    def full_cm(self, delta: float) -> float:
+        """Cm of a full evaluation at delta, whose other outputs :meth:`last_full` gives."""
+        self.z[0, IDX_DELTA] = delta
+        self.cm[delta] = cm = self.line.evaluate_cm(delta)
+        self.calls += 1
+        return cm
+
+    def last_full(self) -> NDArray[np.float64]:
+        """All outputs at the delta of the last :meth:`full_cm` (no new call)."""
+        return self.line.last_outputs()
 
     def bracket(self, near: float) -> tuple[float, float] | None:
         """The sign-change interval between adjacent evaluated points closest to
@@ -191,18 +209,17 @@ class ElevatorTrim:
         step_before = None
         full = False
         for _ in range(WARM_EVALUATIONS):
-            y = ev.full(delta) if full else None
-            cm = ev.pitching_moment(delta)  # cached when full
+            cm = ev.full_cm(delta) if full else ev.pitching_moment(delta)
             if previous is not None and delta != previous[0]:
                 secant = (cm - previous[1]) / (delta - previous[0])
                 if _usable(secant):
                     slope = secant
             step = -cm / slope
             if abs(step) <= self.tol:
-                if y is None:
-                    delta = min(max(delta + step, self.lo), self.hi)
-                    y = ev.full(delta)
-                return delta, slope, y
+                if full:
+                    return delta, slope, ev.last_full()
+                delta = min(max(delta + step, self.lo), self.hi)
+                return delta, slope, ev.full(delta)
             proposal = delta + step
             bracket = ev.bracket(delta)
             outside_range = not self.lo <= proposal <= self.hi

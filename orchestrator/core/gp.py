@@ -709,10 +709,11 @@ class _DeltaLine:
         self.squared *= self.squared
         self.delta = float(z.reshape(-1)[IDX_DELTA])
         """The delta [deg] the squared differences are at."""
+        self._training_delta = np.ascontiguousarray(post.z[:, IDX_DELTA])
 
     def _squared_at(self, delta: float) -> Array:
         if delta != self.delta:
-            column = self.post.z[:, IDX_DELTA] - delta
+            column = self._training_delta - delta
             column *= column
             self.squared[:, IDX_DELTA] = column
             self.delta = delta

@@ -98,3 +98,19 @@ def test_a_surrogate_trajectory_is_the_one_flown_row_by_row() -> None:
     np.testing.assert_array_equal(fast.states, plain.states)
     np.testing.assert_array_equal(fast.z, plain.z)
     assert (fast.rhs_evaluations, fast.aero_calls) == (plain.rhs_evaluations, plain.aero_calls)
+
+
+def test_the_studys_cancellable_surrogate_keeps_the_bank_line_and_its_stop_check() -> None:
+    import threading
+
+    from altraj.orchestrator.study import Cancelled, _CancellableProvider
+
+    bank = fitted_bank("matern52", n=12)
+    z = DOMAIN.from_unit(np.full((1, N_Z), 0.5))
+    stop = threading.Event()
+    line = delta_line(CountingProvider(_CancellableProvider(bank, stop)), z)
+    np.testing.assert_array_equal(line.evaluate(2.0), bank.along_delta(z).evaluate(2.0))
+    assert type(line.line) is type(bank.along_delta(z))  # the bank's own, not row by row
+    stop.set()
+    with pytest.raises(Cancelled):
+        delta_line(_CancellableProvider(bank, stop), z)

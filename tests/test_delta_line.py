@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from altraj.common.domain import IDX_CM, IDX_DELTA, N_Z
+from altraj.common.domain import IDX_DELTA, N_Z
 from altraj.orchestrator.config import DomainConfig, SurrogateConfig, parse_config
 from altraj.orchestrator.core.aero import CountingProvider, FunctionProvider, delta_line
 from altraj.orchestrator.core.doe import adapted_lhs
@@ -60,8 +60,6 @@ def test_the_bank_line_gives_the_row_paths_values_bit_for_bit(kernel: str) -> No
         row[0, IDX_DELTA] = delta
         np.testing.assert_array_equal(line.pitching_moment(delta), bank.pitching_moment(row)[0])
         np.testing.assert_array_equal(line.evaluate(delta), bank.mean_row(row))
-        assert line.evaluate_cm(delta) == bank.mean_row(row)[IDX_CM]
-        np.testing.assert_array_equal(line.last_outputs(), bank.mean_row(row))
 
 
 def test_a_plain_provider_line_sets_the_row_and_counts_each_call() -> None:
@@ -75,16 +73,14 @@ def test_a_plain_provider_line_sets_the_row_and_counts_each_call() -> None:
     z = np.zeros((1, N_Z))
     line = delta_line(counting, z)
     assert line.pitching_moment(3.0) == 2.0
-    assert line.evaluate_cm(-1.0) == -2.0
-    np.testing.assert_array_equal(line.last_outputs(), [0.1, 0.2, -2.0, 30.0])
     np.testing.assert_array_equal(line.evaluate(0.5), [0.1, 0.2, -0.5, 30.0])
-    assert seen == [3.0, -1.0, 0.5]
+    assert seen == [3.0, 0.5]
     assert z[0, IDX_DELTA] == 0.5
-    assert counting.calls == 3  # last_outputs is the evaluate_cm's call, not a new one
+    assert counting.calls == 2
 
 
 def test_a_surrogate_trajectory_is_the_one_flown_row_by_row() -> None:
-    """The line (distances kept per trim, lazy full evaluations) changes no bit of the
+    """The line (distances kept per trim) changes no bit of the
     trajectory nor its call count against a provider called a fresh row at a time."""
     cfg = parse_config({"integrator": {"t_final_s": 40.0}})
     domain = cfg.domain.to_domain()

@@ -46,15 +46,6 @@ class DeltaLine(Protocol):
         """(4,) outputs at delta, as ``provider.evaluate`` gives them for the row."""
         ...
 
-    def evaluate_cm(self, delta: float) -> float:
-        """``evaluate(delta)[IDX_CM]`` (one call), the rest of that evaluation left to
-        :meth:`last_outputs`; for a trim that may stop at delta or may not."""
-        ...
-
-    def last_outputs(self) -> NDArray[np.float64]:
-        """``evaluate(delta)`` at the last :meth:`evaluate_cm`'s delta (no new call)."""
-        ...
-
 
 class ProviderLine:
     """:class:`DeltaLine` of any provider: sets the delta column of the row z (1, 6)
@@ -62,7 +53,6 @@ class ProviderLine:
 
     def __init__(self, provider: AeroProvider, z: NDArray[np.float64]) -> None:
         self.provider, self.z = provider, z
-        self._last: NDArray[np.float64] | None = None
 
     def pitching_moment(self, delta: float) -> float:
         self.z[0, IDX_DELTA] = delta
@@ -71,15 +61,6 @@ class ProviderLine:
     def evaluate(self, delta: float) -> NDArray[np.float64]:
         self.z[0, IDX_DELTA] = delta
         return np.asarray(self.provider.evaluate(self.z)[0], dtype=float)
-
-    def evaluate_cm(self, delta: float) -> float:
-        self._last = self.evaluate(delta)
-        return float(self._last[IDX_CM])
-
-    def last_outputs(self) -> NDArray[np.float64]:
-        if self._last is None:
-            raise RuntimeError("last_outputs before evaluate_cm")
-        return self._last
 
 
 def delta_line(provider: AeroProvider, z: NDArray[np.float64]) -> DeltaLine:
@@ -102,13 +83,6 @@ class _CountedLine:
     def evaluate(self, delta: float) -> NDArray[np.float64]:
         self.counter.calls += 1
         return self.line.evaluate(delta)
-
-    def evaluate_cm(self, delta: float) -> float:
-        self.counter.calls += 1
-        return self.line.evaluate_cm(delta)
-
-    def last_outputs(self) -> NDArray[np.float64]:
-        return self.line.last_outputs()
 
 
 class CountingProvider:

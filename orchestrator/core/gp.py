@@ -688,8 +688,6 @@ def _posterior(
 
 # --------------------------------------------------------------------------- one row
 
-_NOT_CM = [j for j in range(N_Y) if j != IDX_CM]
-
 
 class _DeltaLine:
     """The posterior means at one point z along the elevator axis, original units.
@@ -730,22 +728,6 @@ class _DeltaLine:
         post = self.post
         f = self.profile(self._squared_at(delta) @ post.row_metric)
         return post.y_mean + f.reshape(-1) @ post.row_coef
-
-    def evaluate_cm(self, delta: float) -> float:
-        """``evaluate(delta)[IDX_CM]``, bit for bit, with the other three profiles left
-        to :meth:`last_outputs`: the block-diagonal product adds exact zeros for them."""
-        post = self.post
-        s = self._squared_at(delta) @ post.row_metric
-        f = np.zeros_like(s)
-        f[:, IDX_CM] = self.profile(s[:, IDX_CM])
-        self._pending = s, f
-        return float(post.y_mean[IDX_CM] + (f.reshape(-1) @ post.row_coef)[IDX_CM])
-
-    def last_outputs(self) -> Array:
-        """``evaluate(delta)`` at the delta of the last :meth:`evaluate_cm`."""
-        s, f = self._pending
-        f[:, _NOT_CM] = self.profile(s[:, _NOT_CM])
-        return self.post.y_mean + f.reshape(-1) @ self.post.row_coef
 
 
 # --------------------------------------------------------------------------- the bank

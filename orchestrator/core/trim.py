@@ -10,11 +10,9 @@ exact call) or on the surrogate's mean of Cm, so it is built to need few calls:
 * **Accept at an evaluated point.** A point d is accepted when its own Newton
   correction |Cm(d) / slope| is at most ``tol_deg``, so the outputs there are the
   outputs at the trimmed delta. When the next point is predicted to be the last one
-  its Cm is taken from a full evaluation (``DeltaLine.evaluate_cm``, the Cm that
-  ``provider.evaluate`` gives) rather than from ``provider.pitching_moment``, and the
-  other three outputs are completed only if it is accepted: this saves the separate
-  final evaluation. A call is a row either way; the prediction only decides how much
-  surrogate work is done.
+  it is evaluated with ``provider.evaluate`` (all four outputs) rather than
+  ``provider.pitching_moment``, which saves the separate final evaluation. A call
+  is a row either way; the prediction only decides how much surrogate work is done.
 * **One flight condition.** The provider is called along the elevator axis through
   the row (:func:`~altraj.orchestrator.core.aero.delta_line`), so a surrogate can keep
   what does not depend on delta between the calls of one trim.
@@ -112,17 +110,6 @@ class _Evaluations:
         self.calls += 1
         return y
 
-    def full_cm(self, delta: float) -> float:
-        """Cm of a full evaluation at delta, whose other outputs :meth:`last_full` gives."""
-        self.z[0, IDX_DELTA] = delta
-        self.cm[delta] = cm = self.line.evaluate_cm(delta)
-        self.calls += 1
-        return cm
-
-    def last_full(self) -> NDArray[np.float64]:
-        """All outputs at the delta of the last :meth:`full_cm` (no new call)."""
-        return self.line.last_outputs()
-
     def bracket(self, near: float) -> tuple[float, float] | None:
         """The sign-change interval between adjacent evaluated points closest to
         ``near`` [deg], or ``None`` if Cm has one sign at every point so far."""
@@ -209,17 +196,18 @@ class ElevatorTrim:
         step_before = None
         full = False
         for _ in range(WARM_EVALUATIONS):
-            cm = ev.full_cm(delta) if full else ev.pitching_moment(delta)
+            y = ev.full(delta) if full else None
+            cm = ev.pitching_moment(delta)  # cached when full
             if previous is not None and delta != previous[0]:
                 secant = (cm - previous[1]) / (delta - previous[0])
                 if _usable(secant):
                     slope = secant
             step = -cm / slope
             if abs(step) <= self.tol:
-                if full:
-                    return delta, slope, ev.last_full()
-                delta = min(max(delta + step, self.lo), self.hi)
-                return delta, slope, ev.full(delta)
+                if y is None:
+                    delta = min(max(delta + step, self.lo), self.hi)
+                    y = ev.full(delta)
+                return delta, slope, y
             proposal = delta + step
             bracket = ev.bracket(delta)
             outside_range = not self.lo <= proposal <= self.hi

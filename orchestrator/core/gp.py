@@ -27,9 +27,12 @@ Predictions reuse a Cholesky factor L of K + sigma2 I and alpha = (K + sigma2 I)
 one row at a time, thousands of times per trajectory, so a single row takes a
 dedicated path computing all four means with a dozen numpy calls
 (:meth:`GPBank.mean_row`), and the trim solve has a Cm-only path
-(:meth:`GPBank.pitching_moment`). :meth:`GPBank.conditioned_variance` gives the
-variance after adding points whose outputs are not known yet (the pool-filling
-infill of DESIGN.md), by a block Cholesky update.
+(:meth:`GPBank.pitching_moment`); the trim calls both along the elevator axis
+(:meth:`GPBank.along_delta`), which keeps the squared differences to the training
+inputs between its calls and recomputes only their delta column.
+:meth:`GPBank.conditioned_variance` gives the variance after adding points whose
+outputs are not known yet (the pool-filling infill of DESIGN.md), by a block
+Cholesky update.
 
 Between hyperparameter re-optimisations (the update policies of
 :mod:`altraj.orchestrator.core.updating`), :meth:`GPBank.update` conditions on new

@@ -13,6 +13,7 @@ import sys
 from importlib import import_module
 
 from altraj.common.errors import UserError
+from altraj.orchestrator.core.scipy_lean import defer_numpy_tools
 
 # sub-command -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -93,6 +94,10 @@ def add_subcommands(
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    # The process is ours: numpy's tools scipy would import at its first import are
+    # left to their first use (core/scipy_lean.py). Not done on importing the library,
+    # whose user's process is theirs.
+    defer_numpy_tools()
     parser = build_parser(argv)
     args = parser.parse_args(argv)
     try:

@@ -112,8 +112,9 @@ def test_the_four_fits_run_in_threads_only_from_threaded_fit_points(
 def test_numpys_tools_copied_by_scipy_are_imported_at_their_first_use_only() -> None:
     code = (
         "import sys\n"
+        "from altraj.orchestrator.core.scipy_lean import NUMPY_TOOLS, defer_numpy_tools\n"
+        "defer_numpy_tools()  # what the altraj command does first\n"
         "import altraj.orchestrator.study\n"
-        "from altraj.orchestrator.core.scipy_lean import NUMPY_TOOLS\n"
         "import numpy as np, scipy.linalg\n"
         "kinds = {n: type(sys.modules[f'numpy.{n}']).__name__ for n in NUMPY_TOOLS}\n"
         "lazy = {'f2py', 'testing'} <= {n for n, kind in kinds.items() if kind == '_LazyModule'}\n"
@@ -123,3 +124,14 @@ def test_numpys_tools_copied_by_scipy_are_imported_at_their_first_use_only() -> 
         "print(lazy, heavy, callable(np.f2py.run_main))\n"
     )
     assert _fresh(code) == "True [] True"
+
+
+def test_importing_the_library_leaves_numpys_import_machinery_alone() -> None:
+    code = (
+        "import sys\n"
+        "import altraj.orchestrator.study, altraj.orchestrator.core.gp\n"
+        "from altraj.orchestrator.core.scipy_lean import NUMPY_TOOLS\n"
+        "print(sorted(n for n in NUMPY_TOOLS if f'numpy.{n}' in sys.modules\n"
+        "      and type(sys.modules[f'numpy.{n}']).__name__ == '_LazyModule'))\n"
+    )
+    assert _fresh(code) == "[]"

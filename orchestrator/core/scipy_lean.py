@@ -57,7 +57,8 @@ def defer_numpy_tools() -> None:
     ``numpy``) as lazy modules (:class:`importlib.util.LazyLoader`): each is executed at
     its first attribute access, as it would be imported at its first use, and copying
     the module object (what scipy does) does not execute it. Call before scipy is first
-    imported (``altraj.orchestrator.core`` does, before any of its modules imports scipy)."""
+    imported; the ``altraj`` command does, first thing (importing the library does not:
+    a library leaves its user's import machinery alone)."""
     with _lock:
         for name in NUMPY_TOOLS:
             full = f"numpy.{name}"

@@ -27,9 +27,12 @@ Predictions reuse a Cholesky factor L of K + sigma2 I and alpha = (K + sigma2 I)
 one row at a time, thousands of times per trajectory, so a single row takes a
 dedicated path computing all four means with a dozen numpy calls
 (:meth:`GPBank.mean_row`), and the trim solve has a Cm-only path
-(:meth:`GPBank.pitching_moment`). :meth:`GPBank.conditioned_variance` gives the
-variance after adding points whose outputs are not known yet (the pool-filling
-infill of DESIGN.md), by a block Cholesky update.
+(:meth:`GPBank.pitching_moment`); the trim calls both along the elevator axis
+(:meth:`GPBank.along_delta`), which keeps the squared differences to the training
+inputs between its calls and recomputes only their delta column.
+:meth:`GPBank.conditioned_variance` gives the variance after adding points whose
+outputs are not known yet (the pool-filling infill of DESIGN.md), by a block
+Cholesky update.
 
 Between hyperparameter re-optimisations (the update policies of
 :mod:`altraj.orchestrator.core.updating`), :meth:`GPBank.update` conditions on new
@@ -61,7 +64,7 @@ from scipy.linalg import solve_triangular
 from scipy.linalg.lapack import dpotrf, dpotrs
 from threadpoolctl import ThreadpoolController
 
-from altraj.common.domain import IDX_CM, N_Y, N_Z, Y_NAMES, Z_NAMES, Domain
+from altraj.common.domain import IDX_CM, IDX_DELTA, N_Y, N_Z, Y_NAMES, Z_NAMES, Domain
 from altraj.orchestrator.config import SurrogateConfig
 from altraj.orchestrator.core.kernels import KERNELS, StationaryKernel
 from altraj.orchestrator.core.lapack import potrf, potri, potrs, syrk_lower
@@ -861,6 +864,50 @@ def _posterior(
     )
 
 
+# --------------------------------------------------------------------------- one row
+
+
+class _DeltaLine:
+    """The posterior means at one point z along the elevator axis, original units.
+
+    The single-row paths of :class:`GPBank`: s_aj = sum_d (z_d - z_ad)^2 row_metric_dj
+    is the scaled squared distance to every training point a for all four GPs in one
+    product, then eq. 7 for all four as one product with the block-diagonal
+    coefficients (Cm alone: ``cm_metric``, ``cm_coef``). The squared differences
+    (n, 6) are kept, and a new delta recomputes only their delta column: the trim
+    varies nothing else, and every number is computed by the same operations on the
+    same operands as a fresh row would be, so the values are identical.
+    """
+
+    def __init__(self, post: _Posterior, profile: Callable[[Array], Array], z: Array) -> None:
+        self.post, self.profile = post, profile
+        self.squared = post.z - z.reshape(1, N_Z)
+        self.squared *= self.squared
+        self.delta = float(z.reshape(-1)[IDX_DELTA])
+        """The delta [deg] the squared differences are at."""
+        self._training_delta = np.ascontiguousarray(post.z[:, IDX_DELTA])
+
+    def _squared_at(self, delta: float) -> Array:
+        if delta != self.delta:
+            column = self._training_delta - delta
+            column *= column
+            self.squared[:, IDX_DELTA] = column
+            self.delta = delta
+        return self.squared
+
+    def pitching_moment(self, delta: float) -> float:
+        """Cm at delta [deg]."""
+        post = self.post
+        f = self.profile(self._squared_at(delta) @ post.cm_metric)
+        return float(post.y_mean[IDX_CM] + f @ post.cm_coef)
+
+    def evaluate(self, delta: float) -> Array:
+        """(4,) means at delta [deg]."""
+        post = self.post
+        f = self.profile(self._squared_at(delta) @ post.row_metric)
+        return post.y_mean + f.reshape(-1) @ post.row_coef
+
+
 # --------------------------------------------------------------------------- the bank
 
 
@@ -1228,17 +1275,17 @@ class GPBank:
     # ----------------------------------------------------------------- means
 
     def mean_row(self, z: Array) -> Array:
-        """Posterior means (4,) at one point z (6,) or (1, 6), original units: the fast path.
+        """Posterior means (4,) at one point z (6,) or (1, 6), original units: the fast
+        path (:meth:`_DeltaLine.evaluate`)."""
+        line = self.along_delta(z)
+        return line.evaluate(line.delta)
 
-        s_aj = sum_d (z_d - z_ad)^2 row_metric_dj gives the scaled squared distance
-        to every training point a for all four GPs in one product; then eq. 7 for
-        all four as one product with the block-diagonal coefficients.
-        """
-        post = self._state()
-        d = post.z - z
-        d *= d
-        f = self.kernel.profile(d @ post.row_metric)
-        return post.y_mean + f.reshape(-1) @ post.row_coef
+    def along_delta(self, z: Array) -> _DeltaLine:
+        """The posterior means along the elevator axis through the point z (6,) or
+        (1, 6), original units (:class:`~altraj.orchestrator.core.aero.DeltaLine`, what
+        the trim iterates on): bit for bit :meth:`mean_row` and :meth:`pitching_moment`
+        of the point with its delta replaced."""
+        return _DeltaLine(self._state(), self.kernel.profile, np.asarray(z, dtype=float))
 
     def _pair_profile(self, post: _Posterior, a: Array, b: Array, j: int) -> Array:
         """Kernel profile f of GP j between unit-cube points a (m, 6) and b (k, 6): (m, k)."""
@@ -1263,13 +1310,11 @@ class GPBank:
 
     def pitching_moment(self, z: Array) -> Array:
         """AeroProvider: Cm posterior mean (n,) at z (n, 6), from the Cm GP only."""
-        post = self._state()
         z = np.asarray(z, dtype=float)
         if z.size == N_Z:
-            d = post.z - z
-            d *= d
-            f = self.kernel.profile(d @ post.cm_metric)
-            return np.array([post.y_mean[IDX_CM] + f @ post.cm_coef])
+            line = self.along_delta(z)
+            return np.array([line.pitching_moment(line.delta)])
+        post = self._state()
         u = self.domain.to_unit(np.atleast_2d(z))
         return post.y_mean[IDX_CM] + self._pair_profile(post, u, post.x, IDX_CM) @ post.cm_coef
 

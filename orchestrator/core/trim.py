@@ -13,6 +13,9 @@ exact call) or on the surrogate's mean of Cm, so it is built to need few calls:
   it is evaluated with ``provider.evaluate`` (all four outputs) rather than
   ``provider.pitching_moment``, which saves the separate final evaluation. A call
   is a row either way; the prediction only decides how much surrogate work is done.
+* **One flight condition.** The provider is called along the elevator axis through
+  the row (:func:`~altraj.orchestrator.core.aero.delta_line`), so a surrogate can keep
+  what does not depend on delta between the calls of one trim.
 * **Safeguard.** When a secant step leaves [lo, hi] or the sign-change bracket known
   so far, or does not converge in a few steps, Brent's method (``scipy.optimize.brentq``)
   runs on the tightest bracket found among the points already evaluated (they are
@@ -30,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from altraj.common.domain import IDX_ALPHA, IDX_CM, IDX_DELTA, IDX_H, IDX_MACH
-from altraj.orchestrator.core.aero import AeroProvider
+from altraj.orchestrator.core.aero import AeroProvider, delta_line
 from altraj.orchestrator.core.scipy_lean import scipy_optimize
 
 WARM_EVALUATIONS = 5
@@ -83,11 +86,13 @@ class TrimState:
 
 
 class _Evaluations:
-    """The trim's view of the provider on one row z (1, 6): Cm or all outputs at a
-    delta, every point cached so that a fallback never pays for it twice."""
+    """The trim's view of the provider on one row z (1, 6), through its
+    :func:`~altraj.orchestrator.core.aero.delta_line`: Cm or all outputs at a delta,
+    every point cached so that a fallback never pays for it twice. z's delta column
+    holds the last delta evaluated."""
 
     def __init__(self, provider: AeroProvider, z: NDArray[np.float64]) -> None:
-        self.provider = provider
+        self.line = delta_line(provider, z)
         self.z = z
         self.cm: dict[float, float] = {}
         self.calls = 0
@@ -95,13 +100,13 @@ class _Evaluations:
     def pitching_moment(self, delta: float) -> float:
         if delta not in self.cm:
             self.z[0, IDX_DELTA] = delta
-            self.cm[delta] = float(self.provider.pitching_moment(self.z)[0])
+            self.cm[delta] = self.line.pitching_moment(delta)
             self.calls += 1
         return self.cm[delta]
 
     def full(self, delta: float) -> NDArray[np.float64]:
         self.z[0, IDX_DELTA] = delta
-        y = np.asarray(self.provider.evaluate(self.z)[0], dtype=float)
+        y = self.line.evaluate(delta)
         self.cm[delta] = float(y[IDX_CM])
         self.calls += 1
         return y

@@ -180,7 +180,7 @@ class PriorCorridor(_Section):
 class SurrogateConfig(_Section):
     """One GP per output (paper Sec. 3.3)."""
 
-    kernel: Literal["matern52", "rbf"] = "matern52"
+    kernel: Literal["matern52", "matern32", "rbf"] = "matern52"
     restarts: int = Field(3, ge=0, description="random restarts of the LML optimiser")
     noise_bounds: tuple[float, float] = (1e-10, 1e-2)
     length_scale_bounds: tuple[float, float] = (1e-2, 1e2)

@@ -69,7 +69,8 @@ def conditioned_bank(n: int, kernel: str = "matern52", seed: int = 0) -> GPBank:
 def sklearn_kernel(kernel: str, theta: np.ndarray):
     """scikit-learn's s2 * k(l) + sigma2 White for our theta row; its theta is (s2, l, sigma2)."""
     length = np.exp(theta[:N_Z])
-    base = sk_kernels.Matern(length, nu=2.5) if kernel == "matern52" else sk_kernels.RBF(length)
+    nu = {"matern52": 2.5, "matern32": 1.5}.get(kernel)
+    base = sk_kernels.RBF(length) if nu is None else sk_kernels.Matern(length, nu=nu)
     signal = sk_kernels.ConstantKernel(
         np.exp(theta[N_Z]), constant_value_bounds=SIGNAL_VARIANCE_BOUNDS
     )

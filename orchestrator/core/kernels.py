@@ -10,6 +10,7 @@ that the profile f is as cheap as possible:
 
 * Matérn 5/2 (Rasmussen & Williams 2006, eq. 4.17): c = 5,
   f(s) = (1 + sqrt(s) + s / 3) exp(-sqrt(s)),
+* Matérn 3/2 (R&W eq. 4.17): c = 3, f(s) = (1 + sqrt(s)) exp(-sqrt(s)),
 * squared exponential / RBF (R&W eq. 4.9 with ARD, eq. 5.1): c = 1 / 2,
   f(s) = exp(-s).
 
@@ -55,9 +56,9 @@ def _matern52_profile(s: NDArray[np.float64]) -> NDArray[np.float64]:
     return (1.0 + r + s / 3.0) * np.exp(-r)
 
 
-def _matern52_parts(s: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """(1 + r, e) with r = sqrt(s), e = exp(-r), two new arrays: the Matern 5/2 profile's
-    and weight's common part. float64 exp has no SIMD path below AVX-512 in numpy and
+def _matern_parts(s: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(1 + r, e) with r = sqrt(s), e = exp(-r), two new arrays: the common part of the
+    Matern 5/2 and 3/2 profiles and weights. float64 exp has no SIMD path below AVX-512 in numpy and
     costs ~10 ns an element (the fit's inner loop), so the passes are kept in place."""
     one_plus_r = np.sqrt(s)
     e = np.negative(one_plus_r)
@@ -69,9 +70,9 @@ def _matern52_parts(s: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArra
 def _matern52_profile_and_weight(
     s: NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """f = (1 + r + s/3) e and w = (1 + r) e / 3 (:func:`_matern52_parts`), in four arrays
+    """f = (1 + r + s/3) e and w = (1 + r) e / 3 (:func:`_matern_parts`), in four arrays
     and nine passes, each result rounded as the textbook expression rounds it."""
-    one_plus_r, e = _matern52_parts(s)
+    one_plus_r, e = _matern_parts(s)
     w = np.multiply(one_plus_r, e)
     w /= 3.0
     f = np.divide(s, 3.0)
@@ -82,10 +83,31 @@ def _matern52_profile_and_weight(
 
 def _matern52_weight(s: NDArray[np.float64]) -> NDArray[np.float64]:
     """w = (1 + r) exp(-r) / 3, r = sqrt(s), rounded as :func:`_matern52_profile_and_weight`."""
-    one_plus_r, e = _matern52_parts(s)
+    one_plus_r, e = _matern_parts(s)
     one_plus_r *= e
     one_plus_r /= 3.0
     return one_plus_r
+
+
+def _matern32_profile(s: NDArray[np.float64]) -> NDArray[np.float64]:
+    one_plus_r, e = _matern_parts(s)
+    one_plus_r *= e
+    return one_plus_r
+
+
+def _matern32_profile_and_weight(
+    s: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """f = (1 + r) e and w = -2 f'(s) = e (d/ds of (1 + r) exp(-r) is -exp(-r) / 2)."""
+    one_plus_r, e = _matern_parts(s)
+    return one_plus_r * e, e
+
+
+def _matern32_weight(s: NDArray[np.float64]) -> NDArray[np.float64]:
+    e = np.sqrt(s)
+    np.negative(e, out=e)
+    np.exp(e, out=e)
+    return e
 
 
 def _rbf_profile(s: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -109,7 +131,10 @@ def _rbf_weight(s: NDArray[np.float64]) -> NDArray[np.float64]:
 MATERN52 = StationaryKernel(
     "matern52", 5.0, _matern52_profile, _matern52_profile_and_weight, _matern52_weight
 )
+MATERN32 = StationaryKernel(
+    "matern32", 3.0, _matern32_profile, _matern32_profile_and_weight, _matern32_weight
+)
 RBF = StationaryKernel("rbf", 0.5, _rbf_profile, _rbf_profile_and_weight, _rbf_weight)
 
-KERNELS: dict[str, StationaryKernel] = {k.name: k for k in (MATERN52, RBF)}
+KERNELS: dict[str, StationaryKernel] = {k.name: k for k in (MATERN52, MATERN32, RBF)}
 """Kernels by the name :class:`altraj.orchestrator.config.SurrogateConfig` uses."""

@@ -18,7 +18,7 @@ in the standardised units of :mod:`altraj.orchestrator.core.gp`, with
   the density proportional to (2 nu + |omega|^2)^-(nu + d/2), nu = 5/2 (Rasmussen &
   Williams 2006, eq. 4.15, with omega = 2 pi s and l = 1): a multivariate Student-t
   with 2 nu = 5 degrees of freedom and identity scale, i.e. omega = g / sqrt(u / 5),
-  g ~ N(0, I_6), u ~ chi2_5. r = |x - x'| / l is the distance of
+  g ~ N(0, I_6), u ~ chi2_5 (Matérn-3/2 likewise with 2 nu = 3). r = |x - x'| / l is the distance of
   :mod:`altraj.orchestrator.core.kernels` (s = c r^2);
 * k(x, X) the exact kernel (not its features) and (K + sigma2 I)^-1 applied by the
   fit's Cholesky factors, so the update is exact ("decoupled" sampling).
@@ -51,14 +51,14 @@ from numpy.typing import NDArray
 
 from altraj.common.domain import IDX_CM, N_Y, N_Z
 from altraj.orchestrator.core.gp import IDX_LOG_SIGNAL, GPBank
-from altraj.orchestrator.core.kernels import MATERN52, RBF, StationaryKernel
+from altraj.orchestrator.core.kernels import MATERN32, MATERN52, RBF, StationaryKernel
 
 Array = NDArray[np.float64]
 
 DEFAULT_FEATURES = 1024
 """Random Fourier features per GP and sample (the module docstring's justification)."""
-MATERN_DOF = 5.0
-"""Degrees of freedom 2 nu of the Student-t spectral density of Matérn-5/2."""
+MATERN_DOF: dict[str, float] = {MATERN52.name: 5.0, MATERN32.name: 3.0}
+"""Degrees of freedom 2 nu of the Student-t spectral density of each Matérn kernel."""
 
 
 def spectral_frequencies(
@@ -67,15 +67,16 @@ def spectral_frequencies(
     """Frequencies omega (n_features, n_dims) from the normalised spectral density of
     ``kernel`` at unit length scales: E[cos(omega . tau)] = f(c |tau|^2) (Bochner).
 
-    RBF: omega ~ N(0, I). Matérn-5/2: multivariate Student-t with 5 degrees of freedom
+    RBF: omega ~ N(0, I). Matérn-nu: multivariate Student-t with 2 nu degrees of freedom
     (module docstring; R&W eq. 4.15). Raises ValueError for another kernel.
     """
     g = rng.standard_normal((n_features, n_dims))
     if kernel.name == RBF.name:
         return g
-    if kernel.name == MATERN52.name:
-        u = rng.chisquare(MATERN_DOF, size=(n_features, 1))
-        return g / np.sqrt(u / MATERN_DOF)
+    if kernel.name in MATERN_DOF:
+        dof = MATERN_DOF[kernel.name]
+        u = rng.chisquare(dof, size=(n_features, 1))
+        return g / np.sqrt(u / dof)
     raise ValueError(f"no spectral density for kernel {kernel.name!r}")
 
 

@@ -29,7 +29,7 @@ def test_defaults_toml_names_every_field_with_its_unit():
             assert f"\n{name} = " in text or f"\n# {name} = " in text, name
     assert "altitude_m = 22000.0  # [m]" in text
     assert "budget = 250  # [-]; maximum exact calls" in text
-    assert 'kernel = "matern52"  # one of matern52, rbf' in text
+    assert 'kernel = "matern52"  # one of matern52, matern32, rbf' in text
 
 
 def test_toml_values_and_units():

@@ -16,7 +16,10 @@ iteration sequence: the error rule (estimated mean error of h and Mach below
 mean errors [%] there, and for the error rule the fraction of studies whose true
 error is below the tolerance (its reliability). Cost: the wall times per iteration of
 the estimate, of the sample band and of the hyperparameter-mixture draws both use,
-each against the mean surrogate trajectory's.
+each against the mean surrogate trajectory's. With ``--output-z2`` each GP output is
+also scored at the estimate's nodes against the exact model (one exact call per node):
+the mean squared z-score of each output's error under the covariance the estimate
+propagates, which says which output's predictive is off, before any dynamics.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ from numpy.typing import NDArray
 from scipy.stats import norm
 
 from altraj.bench.timing import machine
+from altraj.common.domain import Y_NAMES
 from altraj.common.errors import UserError
 from altraj.orchestrator.commands.common_args import (
     add_config_argument,
@@ -83,6 +87,8 @@ class IterationRow:
     the :func:`diagnostics` of its estimate)."""
     diagnostics: dict[str, list[float]] = field(default_factory=dict)
     """:func:`diagnostics` of the configured estimate."""
+    output_z2: list[float] | None = None
+    """:func:`output_z_squared` of the configured estimate (``--output-z2``), per output."""
 
 
 @dataclass
@@ -167,15 +173,29 @@ def diagnostics(estimate: ErrorEstimate, true_values: Array, level: float) -> di
     return {k: v.tolist() for k, v in out.items()}
 
 
+def output_z_squared(errors: Array, output_covariance: Array) -> Array:
+    """(4,) mean over the nodes of e_j^2 / C_j[i, i] per GP output j: ``errors`` (N, 4) the
+    exact outputs minus the GP means at the estimate's nodes, ``output_covariance``
+    (4, N, N) the covariance the estimate propagates (:class:`ErrorEstimate`). ~1 for a
+    calibrated output; nodes where an output's variance is 0 are left out of its mean."""
+    variance = np.diagonal(output_covariance, axis1=1, axis2=2).T  # (N, 4)
+    known = variance > 0.0
+    z2 = np.where(known, errors**2 / np.where(known, variance, 1.0), 0.0)
+    return z2.sum(axis=0) / np.maximum(known.sum(axis=0), 1)
+
+
 def run_study(
     config: StudyConfig,
     seed: int,
     reference: TrajectoryArrays,
     level: float,
     compare: list[str] | None = None,
+    score_outputs: bool = False,
 ) -> StudyRows:
     """One study to its budget, each iteration's estimate scored against the reference
-    (and the estimates of the ``compare`` calibrations, :func:`compared_estimates`)."""
+    (and the estimates of the ``compare`` calibrations, :func:`compared_estimates`; with
+    ``score_outputs`` each GP output at the nodes against the exact model,
+    :func:`output_z_squared`)."""
     truth = dense_of(reference)
     z = float(norm.ppf(0.5 + level / 2))
     confidence = config.stop.error_confidence
@@ -200,6 +220,11 @@ def run_study(
             | diagnostics(e, true_values, level)
             for name, e in compared_estimates(study, estimate, compare or []).items()
         }
+        out_z2 = None
+        if score_outputs:
+            nodes = estimate.linearisation.z
+            errors = model.evaluate(nodes) - study.bank.predict_mean(nodes)
+            out_z2 = output_z_squared(errors, estimate.output_covariance).tolist()
         band_cov = None
         if study.band is not None:
             band_cov = study.band.contains(flight_values(truth(study.grid))).mean(axis=0)
@@ -218,6 +243,7 @@ def run_study(
                 mixture_s=attrs.get("mixture_s"),
                 compared=compared,
                 diagnostics=diagnostics(estimate, true_values, level),
+                output_z2=out_z2,
             )
         )
 
@@ -355,6 +381,27 @@ def phase_diagnostics(phases: dict[str, list[list[IterationRow]]]) -> dict[str, 
     return out
 
 
+def phase_output_z2(phases: dict[str, list[list[IterationRow]]]) -> dict[str, Any] | None:
+    """Per phase and GP output, the mean and the median over iterations of the rows'
+    ``output_z2`` (None: not scored)."""
+    if not any(r.output_z2 is not None for g in phases["overall"] for r in g):
+        return None
+    out: dict[str, Any] = {}
+    for phase, groups in phases.items():
+        values = [r.output_z2 for g in groups for r in g if r.output_z2 is not None]
+        mean = np.mean(values, axis=0) if values else [None] * len(Y_NAMES)
+        median = np.median(values, axis=0) if values else [None] * len(Y_NAMES)
+        out[phase] = {
+            name: {"mean": _float(m), "median": _float(q)}
+            for name, m, q in zip(Y_NAMES, mean, median, strict=True)
+        } | {"iterations": len(values)}
+    return out
+
+
+def _float(value: Any) -> float | None:
+    return None if value is None else float(value)
+
+
 def summarise(studies: list[StudyRows], config: StudyConfig, level: float) -> dict[str, Any]:
     """Coverage overall and per phase with bootstrap intervals, the replayed stops and
     the cost (JSON-able)."""
@@ -391,6 +438,7 @@ def summarise(studies: list[StudyRows], config: StudyConfig, level: float) -> di
         "coverage": _coverage(overall) | {p: _coverage(v) for p, v in phases.items()},
         "coverage_ci": {p: coverage_ci(g) for p, g in by_study.items()},
         "diagnostics": phase_diagnostics(by_study),
+        "output_z2": phase_output_z2(by_study),
         "coverage_all_iterations": _coverage(rows),
         "sample_band_coverage": _coverage(overall, "band_coverage")
         | {p: _coverage(v, "band_coverage") for p, v in phases.items()},
@@ -562,6 +610,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(surrogate.predictive_calibration names, e.g. none,loo-local)",
     )
     parser.add_argument(
+        "--output-z2",
+        action="store_true",
+        help="also score each GP output against the exact model at the estimate's nodes "
+        "(mean squared z-score per output; one exact-model call per node)",
+    )
+    parser.add_argument(
         "--merge",
         type=Path,
         nargs="+",
@@ -587,7 +641,14 @@ def run(args: argparse.Namespace) -> int:
         studies = []
         reference = compute_reference(config).trajectory
         for seed in range(args.first_seed, args.first_seed + args.seeds):
-            rows = run_study(study_config(base, seed, args), seed, reference, args.level, compare)
+            rows = run_study(
+                study_config(base, seed, args),
+                seed,
+                reference,
+                args.level,
+                compare,
+                args.output_z2,
+            )
             if not args.json:
                 print(f"seed {seed}: {len(rows.rows)} iterations, {rows.wall_s:.0f} s", flush=True)
             studies.append(rows)

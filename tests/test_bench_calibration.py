@@ -15,6 +15,7 @@ from altraj.bench.calibration import (
     StudyRows,
     coverage_ci,
     known_bias_half_width,
+    output_z_squared,
     stagnation_sweep,
 )
 from altraj.orchestrator.cli import main
@@ -22,7 +23,7 @@ from altraj.orchestrator.cli import main
 
 def test_calibration_bench_json(capsys, tmp_path):
     argv = ["bench", "calibration", "--seeds", "1", "--budget", "34", "--json"]
-    compare = ["--compare-calibrations", "none,loo-kriging"]
+    compare = ["--compare-calibrations", "none,loo-kriging", "--output-z2"]
     assert main([*argv, *compare, "--out", str(tmp_path / "c.json")]) == 0
     doc = json.loads(capsys.readouterr().out)
     compared = doc["compared_calibrations"]
@@ -46,10 +47,14 @@ def test_calibration_bench_json(capsys, tmp_path):
     assert set(compared["loo-kriging"]) >= {"coverage_ci", "diagnostics"}
     row = doc["studies"][0]["rows"][-1]
     assert row["estimated_pct"][0] > 0 and row["true_pct"][0] > 0
+    scored = doc["output_z2"]["overall"]  # every GP output scored against the exact model
+    assert scored["iterations"] == cov["iterations"]
+    assert all(scored[name]["mean"] > 0 for name in ("CD", "CL", "Cm", "mdot_air"))
     assert json.loads((tmp_path / "c.json").read_text())["seeds"] == 1
     assert main(["bench", "calibration", "--merge", str(tmp_path / "c.json"), "--json"]) == 0
     merged = json.loads(capsys.readouterr().out)  # the saved rows give the same summary
-    for key in ("coverage", "coverage_ci", "diagnostics", "error_stop", "compared_calibrations"):
+    keys = ("coverage", "coverage_ci", "diagnostics", "output_z2", "error_stop")
+    for key in (*keys, "compared_calibrations"):
         assert merged[key] == doc[key]
 
 
@@ -122,3 +127,19 @@ def test_coverage_ci_resamples_studies_not_iterations():
     assert 0.15 < lo < 0.35 and 0.65 < hi < 0.85
     assert coverage_ci(many)["alt"] == pytest.approx([lo, hi])
     assert coverage_ci(many)["mach"] == pytest.approx([1.0, 1.0])
+
+
+def test_output_z_squared_scores_each_output_by_its_own_variance_at_each_node():
+    """e_j^2 / C_j[i, i] averaged over the nodes per output, whatever the off-diagonal
+    entries; a node where an output's variance is 0 is left out of that output's mean."""
+    rng = np.random.default_rng(3)
+    n = 5
+    errors = rng.normal(size=(n, 4))
+    root = rng.normal(size=(4, n, n))
+    covariance = root @ np.swapaxes(root, 1, 2)  # (4, n, n), full off-diagonals
+    covariance[2, 0, :] = covariance[2, :, 0] = 0.0  # output 2 known exactly at node 0
+    expected = [
+        np.mean([errors[i, j] ** 2 / covariance[j, i, i] for i in range(n) if covariance[j, i, i]])
+        for j in range(4)
+    ]
+    np.testing.assert_allclose(output_z_squared(errors, covariance), expected, rtol=1e-12)

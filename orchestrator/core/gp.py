@@ -27,9 +27,12 @@ Predictions reuse a Cholesky factor L of K + sigma2 I and alpha = (K + sigma2 I)
 one row at a time, thousands of times per trajectory, so a single row takes a
 dedicated path computing all four means with a dozen numpy calls
 (:meth:`GPBank.mean_row`), and the trim solve has a Cm-only path
-(:meth:`GPBank.pitching_moment`). :meth:`GPBank.conditioned_variance` gives the
-variance after adding points whose outputs are not known yet (the pool-filling
-infill of DESIGN.md), by a block Cholesky update.
+(:meth:`GPBank.pitching_moment`); the trim calls both along the elevator axis
+(:meth:`GPBank.along_delta`), which keeps the squared differences to the training
+inputs between its calls and recomputes only their delta column.
+:meth:`GPBank.conditioned_variance` gives the variance after adding points whose
+outputs are not known yet (the pool-filling infill of DESIGN.md), by a block
+Cholesky update.
 
 Between hyperparameter re-optimisations (the update policies of
 :mod:`altraj.orchestrator.core.updating`), :meth:`GPBank.update` conditions on new
@@ -58,13 +61,13 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import solve_triangular
 from scipy.linalg.lapack import dpotrf, dpotrs
-from scipy.spatial.distance import cdist
 from threadpoolctl import ThreadpoolController
 
-from altraj.common.domain import IDX_CM, N_Y, N_Z, Y_NAMES, Z_NAMES, Domain
+from altraj.common.domain import IDX_CM, IDX_DELTA, N_Y, N_Z, Y_NAMES, Z_NAMES, Domain
 from altraj.orchestrator.config import SurrogateConfig
 from altraj.orchestrator.core.kernels import KERNELS, StationaryKernel
 from altraj.orchestrator.core.lapack import potrf, potri, potrs, syrk_lower
+from altraj.orchestrator.core.scipy_lean import scipy_optimize, sqeuclidean
 
 Array = NDArray[np.float64]
 
@@ -270,7 +273,7 @@ def _extend_factor(
 
 def _gram(a: Array, b: Array, scale: Array, signal: float, kernel: StationaryKernel) -> Array:
     """s2 f(s) between unit-cube rows a (m, 6) and b (k, 6); scale (6,) = sqrt(c) / l."""
-    return signal * kernel.profile(cdist(a * scale, b * scale, "sqeuclidean"))
+    return signal * kernel.profile(sqeuclidean(a * scale, b * scale))
 
 
 GRADIENT_BLOCK = 1 << 18
@@ -319,7 +322,7 @@ def _gradient_at_factor(
         W[:, :b] -= diagonal
         W[:, b:] -= block[:, b:]
         W[:, b:] *= 2.0  # the mirror image below the diagonal
-        W *= kernel.weight(cdist(u[i0:i1], u[i0:], "sqeuclidean"))
+        W *= kernel.weight(sqeuclidean(u[i0:i1], u[i0:]))
         x_rows, x_cols = x[i0:i1], x[i0:]
         pair_sums += (
             W.sum(axis=1) @ (x_rows * x_rows)
@@ -505,8 +508,7 @@ def _maximise_lml(
     iterate: a line search that fails in rounding noise can end on a worse point than
     the one it started from.
     """
-    from scipy.optimize import minimize  # 0.5 s to import; only a re-optimisation needs it
-
+    minimize = scipy_optimize("minimize", "_minimize")  # not the rest of scipy.optimize
     evaluations, best_lml, best_theta = 0, -np.inf, None
     for x0 in starts:
         objective = _Objective(sq_diff, y, kernel, stall)
@@ -554,6 +556,14 @@ BLAS_THREADS = 1
 sizes of a study (n up to a few thousand, a few dozen query points) one thread is
 faster on a shared 2-core machine: predict_variance took 9.7-10.4 ms per call with
 OpenBLAS's two threads vs 2.8-3.0 ms with one under contention (issue 15)."""
+
+THREADED_FIT_POINTS = 100
+"""Training points from which :meth:`GPBank.fit` runs the four fits in threads. Below,
+a likelihood evaluation is a few dozen GIL-holding numpy calls on small arrays, and two
+threads only contend for the GIL: cold fits of the example ascent's DoE took 0.17-0.26 s
+serial vs 0.28 s in 2 threads at n = 20, 0.31 vs 0.49-0.52 s at 40, 0.40-0.53 vs
+0.53-0.55 s at 80, and 0.99-1.03 vs 0.82 s at 150 (wall, bit-identical thetas; 2026-12-21
+20:14 UTC, load 1.9; the first fit of ``altraj study`` is at n = 20, issue 15)."""
 
 _Method = TypeVar("_Method", bound=Callable[..., Any])
 _T = TypeVar("_T")
@@ -686,6 +696,50 @@ def _posterior(
     )
 
 
+# --------------------------------------------------------------------------- one row
+
+
+class _DeltaLine:
+    """The posterior means at one point z along the elevator axis, original units.
+
+    The single-row paths of :class:`GPBank`: s_aj = sum_d (z_d - z_ad)^2 row_metric_dj
+    is the scaled squared distance to every training point a for all four GPs in one
+    product, then eq. 7 for all four as one product with the block-diagonal
+    coefficients (Cm alone: ``cm_metric``, ``cm_coef``). The squared differences
+    (n, 6) are kept, and a new delta recomputes only their delta column: the trim
+    varies nothing else, and every number is computed by the same operations on the
+    same operands as a fresh row would be, so the values are identical.
+    """
+
+    def __init__(self, post: _Posterior, profile: Callable[[Array], Array], z: Array) -> None:
+        self.post, self.profile = post, profile
+        self.squared = post.z - z.reshape(1, N_Z)
+        self.squared *= self.squared
+        self.delta = float(z.reshape(-1)[IDX_DELTA])
+        """The delta [deg] the squared differences are at."""
+        self._training_delta = np.ascontiguousarray(post.z[:, IDX_DELTA])
+
+    def _squared_at(self, delta: float) -> Array:
+        if delta != self.delta:
+            column = self._training_delta - delta
+            column *= column
+            self.squared[:, IDX_DELTA] = column
+            self.delta = delta
+        return self.squared
+
+    def pitching_moment(self, delta: float) -> float:
+        """Cm at delta [deg]."""
+        post = self.post
+        f = self.profile(self._squared_at(delta) @ post.cm_metric)
+        return float(post.y_mean[IDX_CM] + f @ post.cm_coef)
+
+    def evaluate(self, delta: float) -> Array:
+        """(4,) means at delta [deg]."""
+        post = self.post
+        f = self.profile(self._squared_at(delta) @ post.row_metric)
+        return post.y_mean + f.reshape(-1) @ post.row_coef
+
+
 # --------------------------------------------------------------------------- the bank
 
 
@@ -777,7 +831,8 @@ class GPBank:
             theta_j, count = _maximise_lml(sq_diff, y_j, self.kernel, self.bounds, starts, options)
             return theta_j, count, self._factor_at(data, theta_j, j)
 
-        results = self._per_output(fit_output, self._fit_order)
+        threaded = data.z.shape[0] >= THREADED_FIT_POINTS
+        results = self._per_output(fit_output, self._fit_order, threaded)
         counts = [count for _, count, _ in results]
         # longest first (the last fit's counts predict the next's): with 2 threads and
         # counts 11, 5, 6, 7 the wall time is that of 16 evaluations instead of 18
@@ -922,11 +977,13 @@ class GPBank:
             for j, name in enumerate(Y_NAMES)
         )
 
-    def _per_output(self, work: Callable[[int], _T], order: Sequence[int] = range(N_Y)) -> list[_T]:
+    def _per_output(
+        self, work: Callable[[int], _T], order: Sequence[int] = range(N_Y), threaded: bool = True
+    ) -> list[_T]:
         """``work(j)`` for the four outputs j (results in output order), in
-        :attr:`threads` threads when more than one (LAPACK runs without the GIL, so the
-        outputs overlap on the CPUs), started in ``order``."""
-        if self.threads > 1:
+        :attr:`threads` threads when more than one and ``threaded`` (LAPACK runs without
+        the GIL, so the outputs overlap on the CPUs), started in ``order``."""
+        if self.threads > 1 and threaded:
             with ThreadPoolExecutor(self.threads) as pool:
                 futures = {j: pool.submit(work, j) for j in order}
                 return [futures[j].result() for j in range(N_Y)]
@@ -1038,22 +1095,22 @@ class GPBank:
     # ----------------------------------------------------------------- means
 
     def mean_row(self, z: Array) -> Array:
-        """Posterior means (4,) at one point z (6,) or (1, 6), original units: the fast path.
+        """Posterior means (4,) at one point z (6,) or (1, 6), original units: the fast
+        path (:meth:`_DeltaLine.evaluate`)."""
+        line = self.along_delta(z)
+        return line.evaluate(line.delta)
 
-        s_aj = sum_d (z_d - z_ad)^2 row_metric_dj gives the scaled squared distance
-        to every training point a for all four GPs in one product; then eq. 7 for
-        all four as one product with the block-diagonal coefficients.
-        """
-        post = self._state()
-        d = post.z - z
-        d *= d
-        f = self.kernel.profile(d @ post.row_metric)
-        return post.y_mean + f.reshape(-1) @ post.row_coef
+    def along_delta(self, z: Array) -> _DeltaLine:
+        """The posterior means along the elevator axis through the point z (6,) or
+        (1, 6), original units (:class:`~altraj.orchestrator.core.aero.DeltaLine`, what
+        the trim iterates on): bit for bit :meth:`mean_row` and :meth:`pitching_moment`
+        of the point with its delta replaced."""
+        return _DeltaLine(self._state(), self.kernel.profile, np.asarray(z, dtype=float))
 
     def _pair_profile(self, post: _Posterior, a: Array, b: Array, j: int) -> Array:
         """Kernel profile f of GP j between unit-cube points a (m, 6) and b (k, 6): (m, k)."""
         scale = post.scale[j]
-        return self.kernel.profile(cdist(a * scale, b * scale, "sqeuclidean"))
+        return self.kernel.profile(sqeuclidean(a * scale, b * scale))
 
     @_blas_policy
     def predict_mean(self, z: Array) -> Array:
@@ -1073,13 +1130,11 @@ class GPBank:
 
     def pitching_moment(self, z: Array) -> Array:
         """AeroProvider: Cm posterior mean (n,) at z (n, 6), from the Cm GP only."""
-        post = self._state()
         z = np.asarray(z, dtype=float)
         if z.size == N_Z:
-            d = post.z - z
-            d *= d
-            f = self.kernel.profile(d @ post.cm_metric)
-            return np.array([post.y_mean[IDX_CM] + f @ post.cm_coef])
+            line = self.along_delta(z)
+            return np.array([line.pitching_moment(line.delta)])
+        post = self._state()
         u = self.domain.to_unit(np.atleast_2d(z))
         return post.y_mean[IDX_CM] + self._pair_profile(post, u, post.x, IDX_CM) @ post.cm_coef
 

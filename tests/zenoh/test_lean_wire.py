@@ -16,7 +16,7 @@ import pytest
 import zenoh
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from zenoh_cluster import ResultQuery, free_endpoint
+from zenoh_cluster import ResultQuery, serving_one_job
 
 from altraj.common.failures import FailureClass
 from altraj.common.keys import NAME_PATTERN, StudyKeys
@@ -36,7 +36,6 @@ from altraj.common.messages import (
     json_object,
     result_json,
 )
-from altraj.common.session import client_transport, open_session, router_transport
 from altraj.orchestrator.dispatcher import Dispatcher, DispatcherConfig, _LeaseTokens
 from altraj.orchestrator.evaluator import EvaluationResult
 
@@ -198,21 +197,8 @@ Z = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 @pytest.fixture
 def served() -> Iterator[tuple[Dispatcher, zenoh.Session, list[EvaluationResult]]]:
     """A dispatcher serving one job, x, and a client session that is worker a."""
-    endpoint = free_endpoint()
-    router = open_session(router_transport((endpoint,)))
-    recorded: list[EvaluationResult] = []
-    dispatcher = Dispatcher(router, KEYS.study, record=recorded.extend)
-    dispatcher.submit("x", Z)
-    dispatcher.start()
-    client = open_session(client_transport((endpoint,)))
-    token = client.liveliness().declare_token(KEYS.worker("a"))
-    try:
-        yield dispatcher, client, recorded
-    finally:
-        token.undeclare()
-        client.close()
-        dispatcher.close()
-        router.close()
+    with serving_one_job(KEYS, Z) as served:
+        yield served
 
 
 def test_a_transient_failure_with_a_long_message_is_acknowledged(

@@ -9,12 +9,11 @@ from collections.abc import Iterator
 
 import pytest
 import zenoh
-from zenoh_cluster import ResultQuery, free_endpoint
+from zenoh_cluster import ResultQuery, serving_one_job
 
 from altraj.common.failures import FailureClass
 from altraj.common.keys import StudyKeys
 from altraj.common.messages import Ack, Failure, Job, JobRequest, Result, decode, decode_job_reply
-from altraj.common.session import client_transport, open_session, router_transport
 from altraj.orchestrator.dispatcher import Dispatcher, DispatcherConfig
 from altraj.orchestrator.evaluator import EvaluationResult
 
@@ -26,23 +25,8 @@ Z = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 @pytest.fixture
 def served() -> Iterator[tuple[Dispatcher, zenoh.Session, list[EvaluationResult]]]:
     """A dispatcher serving one job, x, and a client session that is worker a."""
-    endpoint = free_endpoint()
-    router = open_session(router_transport((endpoint,)))
-    recorded: list[EvaluationResult] = []
-    dispatcher = Dispatcher(
-        router, KEYS.study, record=recorded.extend, config=DispatcherConfig(hold_s=5.0)
-    )
-    dispatcher.submit("x", Z)
-    dispatcher.start()
-    client = open_session(client_transport((endpoint,)))
-    token = client.liveliness().declare_token(KEYS.worker("a"))
-    try:
-        yield dispatcher, client, recorded
-    finally:
-        token.undeclare()
-        client.close()
-        dispatcher.close()
-        router.close()
+    with serving_one_job(KEYS, Z, DispatcherConfig(hold_s=5.0)) as served:
+        yield served
 
 
 def _pull(client: zenoh.Session) -> Job:

@@ -14,13 +14,17 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
 import zenoh
 
+from altraj.common.keys import StudyKeys
 from altraj.common.messages import Message
-from altraj.common.session import client_transport, open_session
+from altraj.common.session import client_transport, open_session, router_transport
+from altraj.orchestrator.dispatcher import Dispatcher, DispatcherConfig
+from altraj.orchestrator.evaluator import EvaluationResult
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
@@ -50,6 +54,29 @@ def free_endpoint() -> str:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+@contextmanager
+def serving_one_job(
+    keys: StudyKeys, z: list[float], config: DispatcherConfig | None = None
+) -> Iterator[tuple[Dispatcher, zenoh.Session, list[EvaluationResult]]]:
+    """A dispatcher on a loopback router serving one job, x at z, with what it records,
+    and a client session that holds worker a's liveliness token; all closed after."""
+    endpoint = free_endpoint()
+    router = open_session(router_transport((endpoint,)))
+    recorded: list[EvaluationResult] = []
+    dispatcher = Dispatcher(router, keys.study, record=recorded.extend, config=config)
+    dispatcher.submit("x", z)
+    dispatcher.start()
+    client = open_session(client_transport((endpoint,)))
+    token = client.liveliness().declare_token(keys.worker("a"))
+    try:
+        yield dispatcher, client, recorded
+    finally:
+        token.undeclare()
+        client.close()
+        dispatcher.close()
+        router.close()
 
 
 def wait_for(predicate: Callable[[], bool], timeout: float, what: str) -> None:

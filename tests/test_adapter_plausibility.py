@@ -217,7 +217,7 @@ def test_the_step_floor_ends_an_integration_stuck_near_t0():
 def test_a_stop_request_ends_a_long_decision_within_a_second():
     study = Study(config(stop={"budget": 30}), LocalEvaluator(evaluate_point))
     bank = study.bank
-    slow_evaluate, slow_cm = bank.evaluate, bank.pitching_moment
+    slow_evaluate, slow_cm, slow_line = bank.evaluate, bank.pitching_moment, bank.along_delta
 
     def sleepy(method):
         def call(z):
@@ -232,6 +232,7 @@ def test_a_stop_request_ends_a_long_decision_within_a_second():
     def fit(*args, **kwargs):
         out = original_fit(*args, **kwargs)
         bank.evaluate, bank.pitching_moment = sleepy(slow_evaluate), sleepy(slow_cm)
+        bank.along_delta = sleepy(slow_line)  # the trim's path: one line per trim
         fitted.set()
         return out
 

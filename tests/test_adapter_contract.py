@@ -21,7 +21,7 @@ from altraj.orchestrator.evaluator import LocalEvaluator
 from altraj.orchestrator.report.jobs import job_rows
 from altraj.orchestrator.store import StudyStore, load_study
 from altraj.orchestrator.study import Study, new_record
-from altraj.worker.adapters.base import AdapterFailure, FailureClass
+from altraj.worker.adapters.base import AdapterFailure, FailureClass, Outputs, split_output
 from altraj.worker.adapters.casefiles import prune_workdirs
 from altraj.worker.adapters.options import AdapterConfigError
 from altraj.worker.adapters.registry import adapter_identity, call_factory, load_adapter
@@ -229,6 +229,15 @@ def test_diagnostics_reach_the_store_and_the_progress_events(tmp_path):
     assert rows_of_report["adapters"] == "command x y: 4 jobs"
     finished = [e for e in events if e["event"] == "job_finished"]
     assert finished and finished[0]["diagnostics"]["residual"] == 1e-7
+
+
+def test_diagnostics_assigned_after_building_the_outputs_are_cleaned_too():
+    out = Outputs(np.ones(4), {"cells": 10})
+    out.diagnostics = {"residual": float("nan"), "history": [1, 2], "cells": 10}
+    y, diagnostics = split_output(out)
+    assert np.array_equal(y, np.ones(4))
+    assert diagnostics == {"residual": "nan", "history": "[1, 2]", "cells": 10}
+    json.dumps(diagnostics, allow_nan=False)  # what the worker's result writer requires
 
 
 def test_kept_directories_are_pruned_by_age_then_size(tmp_path):

@@ -133,6 +133,9 @@ def clean_diagnostics(values: Mapping[str, object]) -> dict[str, Scalar]:
 
 def split_output(out: object) -> tuple[NDArray[np.float64], dict[str, Scalar]]:
     """(y, diagnostics) of what an adapter's ``evaluate`` returned (a y or an
-    :class:`Outputs`); y checked by :func:`checked_output`."""
+    :class:`Outputs`); y checked by :func:`checked_output`, the diagnostics cleaned
+    again (:func:`clean_diagnostics`): an adapter may have assigned ``diagnostics``
+    after building its Outputs, and a NaN or a list there must not stop the result
+    from being written."""
     diagnostics = getattr(out, "diagnostics", None) if isinstance(out, Outputs) else None
-    return checked_output(np.asarray(out, dtype=float)), dict(diagnostics or {})
+    return checked_output(np.asarray(out, dtype=float)), clean_diagnostics(diagnostics or {})

@@ -63,6 +63,7 @@ variance (example ascent), so it loses 12 points there. The default is ``none``.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -100,11 +101,21 @@ def loo_moments(bank: GPBank) -> tuple[Array, Array]:
     return np.column_stack([r for r, _ in pairs]), np.column_stack([v for _, v in pairs])
 
 
+FactorResiduals = Callable[[Array, Array], tuple[Array, Array]]
+"""(residual (n,), variance (n,)) of every training point from a GP's lower Cholesky
+factor and alpha: :func:`_loo_of_factor` or :func:`_innovations_of_factor`."""
+
+
 def _z_squared(
-    bank: GPBank, mixture: HyperparameterMixture | None, j: int, plug_in: tuple[Array, Array]
+    mixture: HyperparameterMixture | None,
+    j: int,
+    plug_in: tuple[Array, Array],
+    of_factor: FactorResiduals,
 ) -> Array:
-    """(n,) squared standardised LOO residuals of output j (:func:`loo_z_squared`), given
-    the plug-in GP's LOO (residual, variance) of that output."""
+    """(n,) squared standardised residuals of output j, given the plug-in GP's (residual,
+    variance) of that output by ``of_factor``: against the plug-in variance (``mixture``
+    None), or against the mixture's spread about the plug-in residual, each draw's GP j
+    scored by ``of_factor`` on its own factor where its weight for j counts."""
     residual, variance = plug_in
     if mixture is None:
         return residual**2 / variance
@@ -113,7 +124,7 @@ def _z_squared(
     draws = mixture.factors[j]
     spread = np.zeros_like(variance)
     for k in np.flatnonzero(weights > 0.0):
-        r_k, var_k = _loo_of_factor(draws.chol[k], draws.alpha[k])
+        r_k, var_k = of_factor(draws.chol[k], draws.alpha[k])
         spread += weights[k] * (var_k + (r_k - residual) ** 2)
     return residual**2 / spread
 
@@ -131,7 +142,10 @@ def loo_z_squared(
     already computed."""
     residual, variance = loo_moments(bank) if plug_in is None else plug_in
     return np.column_stack(
-        [_z_squared(bank, mixture, j, (residual[:, j], variance[:, j])) for j in range(N_Y)]
+        [
+            _z_squared(mixture, j, (residual[:, j], variance[:, j]), _loo_of_factor)
+            for j in range(N_Y)
+        ]
     )
 
 
@@ -256,19 +270,17 @@ def prequential_z_squared(bank: GPBank, mixture: HyperparameterMixture | None) -
     """(n, 4) squared standardised one-step-ahead residuals of every training point under
     the predictive the error estimate uses (:func:`_innovations_of_factor`; under the
     mixture about the plug-in residual, as :func:`loo_z_squared` does for LOO)."""
-    out = np.empty((bank.n_train, N_Y))
-    for j in range(N_Y):
-        residual, variance = _innovations_of_factor(bank.cholesky_factor(j), bank.weights[:, j])
-        if mixture is not None:
-            w = np.where(mixture.weights[:, j] >= NEGLIGIBLE_WEIGHT, mixture.weights[:, j], 0.0)
-            w /= w.sum()
-            draws, spread = mixture.factors[j], np.zeros_like(variance)
-            for k in np.flatnonzero(w > 0.0):
-                r_k, var_k = _innovations_of_factor(draws.chol[k], draws.alpha[k])
-                spread += w[k] * (var_k + (r_k - residual) ** 2)
-            variance = spread
-        out[:, j] = residual**2 / variance
-    return out
+    return np.column_stack(
+        [
+            _z_squared(
+                mixture,
+                j,
+                _innovations_of_factor(bank.cholesky_factor(j), bank.weights[:, j]),
+                _innovations_of_factor,
+            )
+            for j in range(N_Y)
+        ]
+    )
 
 
 @PREDICTIVE_CALIBRATIONS.register("prequential")

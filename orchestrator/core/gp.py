@@ -136,7 +136,7 @@ def latent_moments(
     ``chol`` the lower factor of K + sigma2 I and ``coef`` = y_std s2 K^-1 y (the bank's
     eq.-7 coefficients). Shared by :meth:`GPBank.predict_output_moments` and the
     hyperparameter mixture's draws (:mod:`~altraj.orchestrator.core.stacked_gp`)."""
-    cross = _gram(u, x, scale, 1.0, kernel)  # (m, n) profile
+    cross = _profile(u, x, scale, kernel)  # (m, n)
     V = solve_triangular(chol, signal * cross.T, lower=True, check_finite=False)
     return cross @ coef, _gram(u, u, scale, signal, kernel) - V.T @ V
 
@@ -313,9 +313,14 @@ def _extend_factor(
     return _Factor(chol, alpha, factor.jitter, _lml(chol, alpha, y), inverse, factor.weights_kept)
 
 
+def _profile(a: Array, b: Array, scale: Array, kernel: StationaryKernel) -> Array:
+    """f(s) (m, k) between unit-cube rows a (m, 6) and b (k, 6); scale (6,) = sqrt(c) / l."""
+    return kernel.profile(sqeuclidean(a * scale, b * scale))
+
+
 def _gram(a: Array, b: Array, scale: Array, signal: float, kernel: StationaryKernel) -> Array:
-    """s2 f(s) between unit-cube rows a (m, 6) and b (k, 6); scale (6,) = sqrt(c) / l."""
-    return signal * kernel.profile(sqeuclidean(a * scale, b * scale))
+    """s2 f(s) between unit-cube rows a (m, 6) and b (k, 6) (:func:`_profile`)."""
+    return signal * _profile(a, b, scale, kernel)
 
 
 def _training_gram(x: Array, scale: Array, signal: float, kernel: StationaryKernel) -> Array:
@@ -1289,8 +1294,7 @@ class GPBank:
 
     def _pair_profile(self, post: _Posterior, a: Array, b: Array, j: int) -> Array:
         """Kernel profile f of GP j between unit-cube points a (m, 6) and b (k, 6): (m, k)."""
-        scale = post.scale[j]
-        return self.kernel.profile(sqeuclidean(a * scale, b * scale))
+        return _profile(a, b, post.scale[j], self.kernel)
 
     @_blas_policy
     def predict_mean(self, z: Array) -> Array:

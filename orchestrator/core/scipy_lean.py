@@ -31,7 +31,7 @@ import importlib.util
 import sys
 import threading
 from collections.abc import Callable
-from functools import cache
+from functools import cache, partial
 from types import ModuleType
 from typing import Any
 
@@ -139,34 +139,26 @@ def scipy_optimize(name: str, defined_in: str) -> Callable[..., Any]:
 
 
 @cache
-def _sqeuclidean_kernel() -> Callable[[NDArray[np.float64], NDArray[np.float64]], Any]:
+def _distance_kernel(function: str) -> Callable[..., Any]:
+    """The squared-Euclidean kernel ``scipy.spatial.distance.<function>`` (``"cdist"`` or
+    ``"pdist"``) calls for that metric; where scipy's layout differs (another version),
+    the public function with the metric."""
     try:
-        return submodule("scipy.spatial", "_distance_pybind").cdist_sqeuclidean  # type: ignore[no-any-return]
+        return getattr(submodule("scipy.spatial", "_distance_pybind"), f"{function}_sqeuclidean")  # type: ignore[no-any-return]
     except (ImportError, AttributeError):
-        from scipy.spatial.distance import cdist
-
-        return lambda a, b: cdist(a, b, "sqeuclidean")
+        public = getattr(importlib.import_module("scipy.spatial.distance"), function)
+        return partial(public, metric="sqeuclidean")
 
 
 def sqeuclidean(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
     """``scipy.spatial.distance.cdist(a, b, "sqeuclidean")``: (m, k) squared Euclidean
     distances between the rows of a (m, d) and b (k, d); the kernel cdist calls for
     this metric, without its argument checks (the bank's arrays are 2-D float64)."""
-    return _sqeuclidean_kernel()(np.asarray(a), np.asarray(b))  # type: ignore[no-any-return]
-
-
-@cache
-def _pairwise_sqeuclidean_kernel() -> Callable[[NDArray[np.float64]], Any]:
-    try:
-        return submodule("scipy.spatial", "_distance_pybind").pdist_sqeuclidean  # type: ignore[no-any-return]
-    except (ImportError, AttributeError):
-        from scipy.spatial.distance import pdist
-
-        return lambda u: pdist(u, "sqeuclidean")
+    return _distance_kernel("cdist")(np.asarray(a), np.asarray(b))  # type: ignore[no-any-return]
 
 
 def pairwise_sqeuclidean(u: NDArray[np.float64]) -> NDArray[np.float64]:
     """``scipy.spatial.distance.pdist(u, "sqeuclidean")``: the n (n - 1) / 2 squared
     Euclidean distances between the rows of u (n, d), pairs (a, b), a < b, in row order;
     the kernel pdist calls for this metric, without its argument checks."""
-    return _pairwise_sqeuclidean_kernel()(np.asarray(u))  # type: ignore[no-any-return]
+    return _distance_kernel("pdist")(np.asarray(u))  # type: ignore[no-any-return]
